@@ -1,0 +1,415 @@
+"""The ``sensectl`` command line: thin Typer commands (parse -> validate -> call -> format errors).
+
+Commands: ``validate``, ``schema``, ``run``, ``sweep``, ``report``, ``view`` (see ``design.md``,
+"The command line"). stdout carries each command's result (tables, paths, JSON); progress bars,
+notes and errors go to stderr. Exit codes: 0 success, 2 bad input (nothing is written), 1 some run
+not ``ok`` (after all the others finished), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
+
+The work happens in :mod:`sensectl.sweep`; this module only turns options into a
+:class:`~sensectl.sweep.SweepOptions` model and results into text.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import sys
+import threading
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn
+
+import typer
+from pydantic import ValidationError
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from sensectl.scenario import Scenario
+    from sensectl.sweep import SweepOptions, SweepOutcome, Task
+
+app = typer.Typer(
+    name="sensectl",
+    help="Optimal active sensing with process and measurement noise (Cognetti et al., ICRA 2018).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+)
+
+#: Option spelled on the command line for each SweepOptions field (error messages).
+_OPTION_NAMES = {
+    "out": "--out", "seeds": "--seeds", "planners": "--planner", "executor": "--executor",
+    "jobs": "--jobs", "scheduler": "--scheduler", "record": "--record", "force": "--force",
+}
+
+ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
+OutOpt = Annotated[
+    Path | None,
+    typer.Option("--out", "-o", help="Results folder [default: results/<scenario name>]."),
+]
+RecordOpt = Annotated[
+    bool, typer.Option("--record/--no-record", help="Write recording.rrd / recording.mcap.")
+]
+ForceOpt = Annotated[
+    bool, typer.Option("--force", help="Replace results of another scenario in --out.")
+]
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C (clean stop) but reported with exit code 143."""
+
+
+def _error(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+
+
+def _fail(messages: str | Sequence[str], code: int = 2) -> NoReturn:
+    for message in [messages] if isinstance(messages, str) else messages:
+        _error(message)
+    raise typer.Exit(code)
+
+
+def _stderr() -> Console:
+    from rich.console import Console
+
+    return Console(stderr=True, highlight=False)
+
+
+def _load(path: Path) -> Scenario:
+    """Load a scenario or exit 2 with one ``error:`` line per problem."""
+    from sensectl.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(path)
+    except ScenarioError as exc:
+        _fail(exc.problems)
+
+
+def _options(names: dict[str, str] | None = None, **fields: Any) -> SweepOptions:
+    """Build the options model or exit 2 with one ``error: --option: problem`` line each.
+
+    ``names`` overrides the option spelled for a field (``run`` says ``--seed``).
+    """
+    from sensectl.sweep import SweepOptions
+
+    spelled = {**_OPTION_NAMES, **(names or {})}
+    try:
+        return SweepOptions(**fields)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            field = str(err["loc"][0]) if err["loc"] else ""
+            name = spelled.get(field, field)
+            message = str(err["msg"]).removeprefix("Value error, ")
+            if err["type"] in ("greater_than_equal", "greater_than", "less_than_equal"):
+                message = f"{message} (got {err['input']})"
+            lines.append(f"{name}: {message}" if name else message)
+        _fail(lines)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM stops the sweep like Ctrl-C does (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise _Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class RichProgress:
+    """A rich progress bar on stderr: done/total, failures, elapsed, remaining."""
+
+    def __init__(self, console: Console, *, enabled: bool, label: str) -> None:
+        self.console = console
+        self.enabled = enabled
+        self.label = label
+        self._bar: Any = None
+        self._task: Any = None
+        self._failures = 0
+
+    def start(self, total: int, done: int) -> None:
+        if done == total:
+            self.console.print(f"all {total} runs already done", markup=False)
+        elif done:
+            self.console.print(f"{done} of {total} runs already done: resuming", markup=False)
+        if not self.enabled or done == total:
+            return
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self._bar = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("failures {task.fields[failures]}"),
+            TextColumn("elapsed"),
+            TimeElapsedColumn(),
+            TextColumn("remaining"),
+            TimeRemainingColumn(),
+            console=self.console,
+        )
+        self._bar.start()
+        self._task = self._bar.add_task(self.label, total=total, completed=done, failures=0)
+
+    def advance(self, task: Task, status: str) -> None:
+        if status != "ok":
+            self._failures += 1
+        if self._bar is not None:
+            self._bar.update(self._task, advance=1, failures=self._failures)
+
+    def note(self, message: str) -> None:
+        self.console.print(message, markup=False)
+
+    def stop(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.4g}"
+    return str(value)
+
+
+def _table(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
+    """Whitespace-aligned text table with a header of column names (machine-readable)."""
+    cells = [list(columns)] + [[_fmt(row.get(c, math.nan)) for c in columns] for row in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(columns))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+                     for r in cells)
+
+
+def _err_pos(row: dict[str, Any]) -> float:
+    try:
+        return math.hypot(float(row["err_x"]), float(row["err_y"]))
+    except (KeyError, TypeError, ValueError):
+        return math.nan
+
+
+def _execute(scenario: Scenario, options: SweepOptions, *, label: str, quiet: bool) -> SweepOutcome:
+    """Run the sweep engine with a progress bar; map its errors to exit codes."""
+    from sensectl.sweep import SweepError, run_sweep
+
+    console = _stderr()
+    progress = RichProgress(console, enabled=not quiet, label=label)
+    try:
+        with _sigterm_as_interrupt():
+            return run_sweep(scenario, options, progress=progress)
+    except SweepError as exc:
+        _fail(exc.problems)
+    except KeyboardInterrupt as exc:
+        progress.stop()
+        console.print("interrupted: finished runs are kept; run the same command again to resume",
+                      markup=False)
+        raise typer.Exit(143 if isinstance(exc, _Terminated) else 130) from None
+
+
+def _report_not_ok(outcome: SweepOutcome) -> None:
+    not_ok = outcome.report.not_ok
+    if not not_ok:
+        return
+    counts = ", ".join(f"{n} {status}" for status, n in sorted(outcome.report.statuses.items())
+                       if status != "ok")
+    typer.echo(f"{len(not_ok)} of {outcome.report.total} runs not ok ({counts}):", err=True)
+    for label, status, reason in not_ok[:20]:
+        typer.echo(f"  {label}: {status}" + (f": {reason}" if reason else ""), err=True)
+    if len(not_ok) > 20:
+        typer.echo(f"  ... and {len(not_ok) - 20} more (see summary.parquet)", err=True)
+
+
+def _default_out(scenario: Scenario, out: Path | None) -> Path:
+    return out if out is not None else Path("results") / scenario.name
+
+
+# --- commands ---------------------------------------------------------------------------------
+
+
+@app.command()
+def validate(scenario: ScenarioArg) -> None:
+    """Check a scenario file: exit 0 ("ok: NAME (N runs)") or 2 with one line per problem."""
+    sc = _load(scenario)
+    points = max(1, len(sc.grid_points()))
+    typer.echo(f"ok: {sc.name} ({sc.seeds * len(sc.planners) * points} runs)")
+
+
+@app.command()
+def schema() -> None:
+    """Print the JSON schema of scenario files."""
+    from sensectl.scenario import scenario_json_schema
+
+    typer.echo(json.dumps(scenario_json_schema(), indent=2))
+
+
+@app.command()
+def run(
+    scenario: ScenarioArg,
+    planner: Annotated[
+        list[str] | None,
+        typer.Option("--planner", "-p", help="Planner to run (repeatable) [default: the "
+                     "scenario's planners].", show_default=False),
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed index k (0-based).")] = 0,
+    out: OutOpt = None,
+    record: RecordOpt = True,
+    force: ForceOpt = False,
+) -> None:
+    """Run each planner once on the base scenario (one seed) and print a summary table."""
+    sc = _load(scenario)
+    options = _options(
+        {"seeds": "--seed"}, out=_default_out(sc, out), seeds=(seed,),
+        planners=tuple(planner) if planner else None, use_grid=False,
+        jobs=max(1, min(len(planner or sc.planners), os.cpu_count() or 1)),
+        record=record, force=force, command=tuple(sys.argv),
+    )
+    if sc.grid_points():
+        typer.echo("note: the [sweep] grid is ignored by `sensectl run` (the base scenario "
+                   "runs); use `sensectl sweep` for the grid", err=True)
+    outcome = _execute(sc, options, label=f"run {sc.name}", quiet=False)
+    from sensectl.sweep import iter_rows
+
+    rows = [dict(row, err_pos=_err_pos(row)) for row in iter_rows(outcome)]
+    typer.echo(_table(rows, ("planner", "seed", "status", "info_lambda_min", "info_lambda_max",
+                             "err_pos", "energy", "wall_s")))
+    typer.echo(f"results: {outcome.root}", err=True)
+    _report_not_ok(outcome)
+    raise typer.Exit(outcome.exit_code)
+
+
+@app.command()
+def sweep(
+    scenario: ScenarioArg,
+    seeds: Annotated[
+        int | None,
+        typer.Option("--seeds", help="Seed indices 0..N-1 [default: the scenario's seeds].",
+                     show_default=False),
+    ] = None,
+    jobs: Annotated[
+        int | None,
+        typer.Option("--jobs", "-j", help="Workers [default: the number of CPUs].",
+                     show_default=False),
+    ] = None,
+    executor: Annotated[
+        Literal["process", "dask"], typer.Option("--executor", help="Where runs execute.")
+    ] = "process",
+    scheduler: Annotated[
+        str | None,
+        typer.Option("--scheduler", help="Dask scheduler address [default: a local cluster].",
+                     show_default=False),
+    ] = None,
+    out: OutOpt = None,
+    record: RecordOpt = True,
+    force: ForceOpt = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Run seeds x grid points x planners, resuming what a previous sweep left undone."""
+    sc = _load(scenario)
+    n_seeds = sc.seeds if seeds is None else seeds
+    options = _options(
+        out=_default_out(sc, out), seeds=tuple(range(max(n_seeds, 0))), use_grid=True,
+        executor=executor, jobs=os.cpu_count() or 1 if jobs is None else jobs,
+        scheduler=scheduler, record=record, force=force, command=tuple(sys.argv),
+    )
+    outcome = _execute(sc, options, label=f"sweep {sc.name}", quiet=quiet)
+    _print_sweep_table(outcome)
+    typer.echo(
+        f"results: {outcome.root} ({outcome.report.total} runs: {outcome.report.ran} ran, "
+        f"{outcome.report.skipped} already done)", err=True,
+    )
+    _report_not_ok(outcome)
+    raise typer.Exit(outcome.exit_code)
+
+
+def _print_sweep_table(outcome: SweepOutcome) -> None:
+    """Per (point,) planner: runs, ok runs, medians of the ok runs' key metrics."""
+    from sensectl.sweep import iter_rows
+
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for row in iter_rows(outcome):
+        point = row.get("point")
+        key = (point if isinstance(point, str) else "", str(row["planner"]))
+        groups.setdefault(key, []).append(row)
+
+    def median(values: list[float]) -> float:
+        values = sorted(v for v in values if not math.isnan(v))
+        if not values:
+            return math.nan
+        mid = len(values) // 2
+        return values[mid] if len(values) % 2 else 0.5 * (values[mid - 1] + values[mid])
+
+    table = []
+    for (point, planner), rows in sorted(groups.items()):
+        ok = [r for r in rows if r.get("status") == "ok"]
+        entry: dict[str, Any] = {"point": point, "planner": planner, "runs": len(rows),
+                                 "ok": len(ok)}
+        for column in ("info_lambda_min", "cov_lambda_max"):
+            entry[f"median_{column}"] = median([float(r[column]) for r in ok])
+        entry["median_err_pos"] = median([_err_pos(r) for r in ok])
+        table.append(entry)
+    columns = ["planner", "runs", "ok", "median_info_lambda_min", "median_cov_lambda_max",
+               "median_err_pos"]
+    if any(e["point"] for e in table):
+        columns.insert(0, "point")
+    typer.echo(_table(table, columns))
+
+
+@app.command()
+def report(
+    results_dir: Annotated[Path, typer.Argument(help="A results folder.", show_default=False)],
+    fmt: Annotated[
+        Literal["md", "html", "json"], typer.Option("--format", "-f", help="Report format.")
+    ] = "md",
+) -> None:
+    """Build the report of a results folder; print its path (or its data as JSON)."""
+    if not results_dir.is_dir():
+        _fail(f"{results_dir}: no such results folder")
+    from sensectl.report import ReportError, build_report
+
+    try:
+        output = build_report(results_dir, fmt)
+    except ReportError as exc:
+        _fail(str(exc))
+    if fmt == "json":
+        typer.echo(json.dumps(output.data, indent=2, default=str))
+    else:
+        typer.echo(str(output.path))
+
+
+@app.command()
+def view(
+    run_dir: Annotated[Path, typer.Argument(help="A run folder (runs/.../seed-k).",
+                                            show_default=False)],
+) -> None:
+    """Open a run's recording in the Rerun viewer."""
+    if not run_dir.is_dir():
+        _fail(f"{run_dir}: no such run folder")
+    if not (run_dir / "recording.rrd").is_file():
+        _fail(f"{run_dir}: no recording.rrd (was it run with --no-record?)")
+    from sensectl.recording.rerun import RecordingError
+    from sensectl.recording.rerun import view as open_viewer
+
+    try:
+        open_viewer(run_dir)
+    except RecordingError as exc:
+        _fail(str(exc), code=1)
+
+
+if __name__ == "__main__":  # pragma: no cover - `python -m sensectl.cli`
+    app()

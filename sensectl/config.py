@@ -1,0 +1,89 @@
+"""Plain, immutable run configuration: what one closed-loop run needs, nothing else.
+
+The pydantic scenario models (``sensectl.scenario``) validate user input and build a
+:class:`RunConfig`; everything below the orchestration layer takes this frozen dataclass, so the
+simulation never imports pydantic or reads files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+PLANNER_NAMES = ("cre", "og", "random")
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Differential-drive unicycle (Sec. V)."""
+
+    wheel_radius: float = 0.1  # r [m]
+    wheel_base: float = 0.5  # b [m]
+    speed: float = 1.0  # constant forward speed v [m/s] of the timing law
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """Markers measuring squared distances (eq. 20) and the two noise intensities.
+
+    ``measurement_noise`` is the diagonal of R (one continuous-time intensity per marker,
+    [m^4 s]); ``actuation_noise`` the diagonal of V on (omega_R, omega_L) [rad^2/s].
+    """
+
+    markers: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, -1.0))
+    measurement_noise: tuple[float, ...] = (0.9, 0.9)
+    actuation_noise: tuple[float, float] = (0.9, 0.9)
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    state: tuple[float, float, float] = (-10.0, 0.0, 0.0)  # q(t0)
+    estimate: tuple[float, float, float] = (-10.4, -0.5, -0.3)  # q_hat(t0)
+    covariance: tuple[float, float, float] = (0.16, 0.16, 0.16)  # diag P0
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    control_points: int = 6  # N
+    degree: int = 3  # alpha
+    energy: float = 15.46  # E_bar, eq. (6)
+    energy_weight: tuple[float, float] = (0.01, 0.01)  # diag M (= r^2 I: rim speeds)
+    initial: str = "straight"  # "straight" | "random": the optimising planners' initial guess
+    random_turn_std: float = 0.6  # [rad] std of the heading change between random control points
+    random_turn_max: float = 1.2  # [rad] clip of that heading change (no cusps)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    schatten_mu: float = -10.0  # mu of eq. (9)
+    period: float = 0.01  # [s] between planner updates (x_c integrated with this step)
+    horizon_steps: int = 200  # fixed RK4 steps over the remaining horizon [s_t, 1]
+    quadrature_nodes: int = 200  # nodes of the energy / regularity integrals over [s_t, 1]
+    gain_coherency: float = 25.0  # K1 [1/s]
+    gain_regularity: float = 25.0  # K2 [1/s]
+    gain_energy: float = 25.0  # K3 (lambda_3) [1/s]
+    gain_information: float = 2.0  # K4 [m^2/s]: speed of ascent along grad log ||P^-1||_mu
+    step_cap: float = 0.05  # [m] max control-point displacement of the information task per update
+    delta_min: float = 0.5  # regularity: |gamma'(s)| may never reach this [m]
+    delta_max: float = 2.0  # regularity: the potential vanishes above this [m]
+    preplan_iterations: int = 300  # task-law iterations from q_hat(t0) before the robot moves
+    og_models_actuation_noise: bool = False  # OG's EKF uses V (True) or V = 0 (False, the paper)
+    prediction: str = "propagated"  # "propagated" (eq. 7 from the filter's P^-1) | "sum" (Problem 2)
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    dt: float = 0.01  # [s] simulation and EKF step
+    time_cap: float = 60.0  # [s] a run still moving then ends with status "timeout"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one (planner, seed) run depends on besides those two."""
+
+    seed: int = 2018  # base entropy of every random stream
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
+    initial: InitialConfig = field(default_factory=InitialConfig)
+    path: PathConfig = field(default_factory=PathConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)

@@ -1,0 +1,450 @@
+"""Information measures along a planned path and their exact gradients (reference version).
+
+Everything is written in the path parameter s (fixed knots, s in [0, 1]) with the timing law of
+constant forward speed v, ``dt/ds = |gamma'(s)| / v``. Multiplying *every* term of eq. (7) by dt/ds
+(the paper's eq. (11) scales only the measurement term) gives, for Y = P^{-1},
+
+    dY/ds = -Y A_s - A_s^T Y + c H^T R^{-1} H - Y Q_s Y,                       (eq. 7 in s)
+    A_s = (dt/ds) A = [[0, 0, -y'], [0, 0, x'], [0, 0, 0]],   c = |gamma'| / v,
+    Q_s = (dt/ds) B V B^T = (1/v) [[W11 g' g'^T / |g'|, W12 g'], [W12 g'^T, W22 |g'|]],
+
+with g = gamma(s), g' = gamma'(s) and W = T V T^T. The observability Gramian (eqs. 3-4, W = R^{-1})
+is integrated the same way: dS/ds = A_s S, S(s_t) = I, dG/ds = c S^T H^T R^{-1} H S.
+
+Both are integrated with classical RK4 on a fixed grid of ``n_steps`` over [s_t, 1], and their
+derivatives with respect to every control-point coordinate are propagated through the *same*
+scheme (forward sensitivities, eq. 19): the result is the exact derivative of the discrete
+solution. Parameters are ordered p = (x_1 .. x_N, y_1 .. y_N).
+
+This module is the readable reference the tests trust; ``sensectl.core.kernels`` holds the
+compiled production versions, tested against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+
+from sensectl.core import bspline
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PathModel:
+    """What the information integrals need to know about robot, sensor and noise.
+
+    Attributes
+    ----------
+    markers : (m, 2) marker positions.
+    R_inv : (m, m) inverse measurement-noise intensity.
+    W : (2, 2) T V T^T, the actuation-noise intensity on (v, omega).
+    speed : constant forward speed v.
+    """
+
+    markers: FloatArray
+    R_inv: FloatArray
+    W: FloatArray
+    speed: float
+
+
+# --------------------------------------------------------------------------------------------
+# Path samples and their tangents
+# --------------------------------------------------------------------------------------------
+
+
+def rk4_nodes(s_t: float, n_steps: int) -> tuple[FloatArray, float]:
+    """All RK4 evaluation points on [s_t, 1] (nodes and midpoints), shape (2 n + 1,), and h."""
+    h = (1.0 - s_t) / n_steps
+    return s_t + 0.5 * h * np.arange(2 * n_steps + 1), h
+
+
+def _tangents(basis: FloatArray) -> FloatArray:
+    """d(point)/dp for p = (x_1..x_N, y_1..y_N): (n_pts, N) -> (n_pts, 2N, 2)."""
+    n_pts, n_ctrl = basis.shape
+    out = np.zeros((n_pts, 2 * n_ctrl, 2))
+    out[:, :n_ctrl, 0] = basis
+    out[:, n_ctrl:, 1] = basis
+    return out
+
+
+def path_samples(
+    ctrl: FloatArray, knots: FloatArray, degree: int, s: FloatArray, n_der: int
+) -> tuple[list[FloatArray], list[FloatArray]]:
+    """gamma^(k)(s) (n_pts, 2) and their parameter tangents (n_pts, 2N, 2) for k = 0..n_der."""
+    basis = bspline.dense_basis(knots, degree, np.asarray(s, dtype=float), n_der)
+    return [basis[k] @ ctrl for k in range(n_der + 1)], [_tangents(basis[k]) for k in range(n_der + 1)]
+
+
+# --------------------------------------------------------------------------------------------
+# Right-hand sides and their directional derivatives
+# --------------------------------------------------------------------------------------------
+
+
+def _a_s(gd: FloatArray) -> FloatArray:
+    """A_s for one point (3, 3) or for stacked tangents (..., 2) -> (..., 3, 3)."""
+    A = np.zeros(gd.shape[:-1] + (3, 3))
+    A[..., 0, 2] = -gd[..., 1]
+    A[..., 1, 2] = gd[..., 0]
+    return A
+
+
+def measurement_information(g: FloatArray, model: PathModel) -> FloatArray:
+    """H^T R^{-1} H at position g (2,), shape (3, 3)."""
+    D = g[None, :] - model.markers
+    out = np.zeros((3, 3))
+    out[:2, :2] = 4.0 * D.T @ model.R_inv @ D
+    return out
+
+
+def _measurement_information_dot(g: FloatArray, gdot: FloatArray, model: PathModel) -> FloatArray:
+    """d(H^T R^{-1} H)/dp for tangents gdot (P, 2), shape (P, 3, 3)."""
+    D = g[None, :] - model.markers  # (m, 2)
+    ones = np.ones(model.markers.shape[0])
+    # D_dot = 1 gdot^T  -> D_dot^T R^-1 D = gdot (1^T R^-1 D)
+    w = ones @ model.R_inv @ D  # (2,)
+    M = np.einsum("pi,j->pij", gdot, w)
+    out = np.zeros((gdot.shape[0], 3, 3))
+    out[:, :2, :2] = 4.0 * (M + np.transpose(M, (0, 2, 1)))
+    return out
+
+
+def noise_term(gd: FloatArray, model: PathModel) -> FloatArray:
+    """Q_s = (dt/ds) B V B^T at heading tangent g' (2,), shape (3, 3)."""
+    W = model.W
+    n = float(np.hypot(gd[0], gd[1]))
+    Q = np.zeros((3, 3))
+    Q[:2, :2] = W[0, 0] * np.outer(gd, gd) / n
+    Q[:2, 2] = W[0, 1] * gd
+    Q[2, :2] = W[0, 1] * gd
+    Q[2, 2] = W[1, 1] * n
+    return Q / model.speed
+
+
+def _noise_term_dot(gd: FloatArray, gddot: FloatArray, model: PathModel) -> FloatArray:
+    W = model.W
+    n = float(np.hypot(gd[0], gd[1]))
+    ndot = gddot @ gd / n  # (P,)
+    outer = np.einsum("pi,j->pij", gddot, gd)
+    Q = np.zeros((gddot.shape[0], 3, 3))
+    Q[:, :2, :2] = W[0, 0] * (
+        (outer + np.transpose(outer, (0, 2, 1))) / n
+        - np.outer(gd, gd)[None] * (ndot / n**2)[:, None, None]
+    )
+    Q[:, :2, 2] = W[0, 1] * gddot
+    Q[:, 2, :2] = W[0, 1] * gddot
+    Q[:, 2, 2] = W[1, 1] * ndot
+    return Q / model.speed
+
+
+def riccati_rhs(Y: FloatArray, g: FloatArray, gd: FloatArray, model: PathModel) -> FloatArray:
+    """dY/ds of eq. (7) written in s (module docstring), shape (3, 3)."""
+    A = _a_s(gd)
+    c = float(np.hypot(gd[0], gd[1])) / model.speed
+    Q = noise_term(gd, model)
+    return -Y @ A - A.T @ Y + c * measurement_information(g, model) - Y @ Q @ Y
+
+
+def _riccati_rhs_dot(
+    Y: FloatArray,
+    Yd: FloatArray,
+    g: FloatArray,
+    gd: FloatArray,
+    gdot: FloatArray,
+    gddot: FloatArray,
+    model: PathModel,
+) -> FloatArray:
+    """Directional derivatives of :func:`riccati_rhs` (eq. 19), shape (P, 3, 3)."""
+    A = _a_s(gd)
+    Ad = _a_s(gddot)
+    n = float(np.hypot(gd[0], gd[1]))
+    c = n / model.speed
+    cdot = gddot @ gd / (n * model.speed)
+    HRH = measurement_information(g, model)
+    Q = noise_term(gd, model)
+    Qd = _noise_term_dot(gd, gddot, model)
+    AdT = np.transpose(Ad, (0, 2, 1))
+    return (
+        -Yd @ A
+        - Y @ Ad
+        - AdT @ Y
+        - A.T @ Yd
+        + cdot[:, None, None] * HRH
+        + c * _measurement_information_dot(g, gdot, model)
+        - Yd @ Q @ Y
+        - Y @ Qd @ Y
+        - Y @ Q @ Yd
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# CRE information and the observability Gramian, with sensitivities
+# --------------------------------------------------------------------------------------------
+
+
+def cre_information(
+    ctrl: FloatArray,
+    knots: FloatArray,
+    degree: int,
+    s_t: float,
+    Y_t: FloatArray,
+    model: PathModel,
+    n_steps: int,
+) -> tuple[FloatArray, FloatArray]:
+    """P^{-1}(1) propagated from ``Y_t`` = P^{-1}(s_t) by eq. (7), and its gradient (eq. 19).
+
+    Returns
+    -------
+    Y : ndarray, shape (3, 3)
+    dY : ndarray, shape (2N, 3, 3)
+        dY / dp, p = (x_1 .. x_N, y_1 .. y_N).
+    """
+    s, h = rk4_nodes(s_t, n_steps)
+    (g, gd), (gt, gdt) = path_samples(ctrl, knots, degree, s, 1)
+    P = 2 * ctrl.shape[0]
+    Y = np.array(Y_t, dtype=float)
+    dY = np.zeros((P, 3, 3))
+
+    def f(i: int, Yi: FloatArray, dYi: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return (
+            riccati_rhs(Yi, g[i], gd[i], model),
+            _riccati_rhs_dot(Yi, dYi, g[i], gd[i], gt[i], gdt[i], model),
+        )
+
+    for k in range(n_steps):
+        i0, im, i1 = 2 * k, 2 * k + 1, 2 * k + 2
+        k1, d1 = f(i0, Y, dY)
+        k2, d2 = f(im, Y + 0.5 * h * k1, dY + 0.5 * h * d1)
+        k3, d3 = f(im, Y + 0.5 * h * k2, dY + 0.5 * h * d2)
+        k4, d4 = f(i1, Y + h * k3, dY + h * d3)
+        Y = Y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        dY = dY + h / 6.0 * (d1 + 2 * d2 + 2 * d3 + d4)
+    return 0.5 * (Y + Y.T), 0.5 * (dY + np.transpose(dY, (0, 2, 1)))
+
+
+def cre_information_ivp(
+    ctrl: FloatArray,
+    knots: FloatArray,
+    degree: int,
+    s_t: float,
+    Y_t: FloatArray,
+    model: PathModel,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+) -> FloatArray:
+    """P^{-1}(1) by an adaptive integrator (scipy ``solve_ivp``, Radau), the accuracy reference."""
+
+    def rhs(s: float, y: FloatArray) -> FloatArray:
+        (g, gd), _ = path_samples(ctrl, knots, degree, np.array([s]), 1)
+        return riccati_rhs(y.reshape(3, 3), g[0], gd[0], model).ravel()
+
+    sol = solve_ivp(rhs, (s_t, 1.0), np.asarray(Y_t, float).ravel(), method="Radau", rtol=rtol, atol=atol)
+    Y = sol.y[:, -1].reshape(3, 3)
+    return np.asarray(0.5 * (Y + Y.T))
+
+
+def observability_gramian(
+    ctrl: FloatArray,
+    knots: FloatArray,
+    degree: int,
+    s_t: float,
+    model: PathModel,
+    n_steps: int,
+) -> tuple[FloatArray, FloatArray]:
+    """Observability Gramian G_o(s_t, 1) of eqs. (3)-(4) with W = R^{-1}, and its gradient.
+
+    Returns
+    -------
+    G : ndarray, shape (3, 3)
+    dG : ndarray, shape (2N, 3, 3)
+    """
+    s, h = rk4_nodes(s_t, n_steps)
+    (g, gd), (gt, gdt) = path_samples(ctrl, knots, degree, s, 1)
+    P = 2 * ctrl.shape[0]
+    S = np.eye(3)
+    G = np.zeros((3, 3))
+    dS = np.zeros((P, 3, 3))
+    dG = np.zeros((P, 3, 3))
+
+    def f(
+        i: int, Si: FloatArray, dSi: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        A = _a_s(gd[i])
+        Ad = _a_s(gdt[i])
+        n = float(np.hypot(gd[i][0], gd[i][1]))
+        c = n / model.speed
+        cdot = gdt[i] @ gd[i] / (n * model.speed)
+        HRH = measurement_information(g[i], model)
+        HRHd = _measurement_information_dot(g[i], gt[i], model)
+        SdT = np.transpose(dSi, (0, 2, 1))
+        fS = A @ Si
+        fdS = Ad @ Si + A @ dSi
+        fG = c * Si.T @ HRH @ Si
+        fdG = (
+            cdot[:, None, None] * (Si.T @ HRH @ Si)
+            + c * (SdT @ HRH @ Si + Si.T @ HRHd @ Si + Si.T @ HRH @ dSi)
+        )
+        return fS, fdS, fG, fdG
+
+    for k in range(n_steps):
+        i0, im, i1 = 2 * k, 2 * k + 1, 2 * k + 2
+        a1, b1, c1, e1 = f(i0, S, dS)
+        a2, b2, c2, e2 = f(im, S + 0.5 * h * a1, dS + 0.5 * h * b1)
+        a3, b3, c3, e3 = f(im, S + 0.5 * h * a2, dS + 0.5 * h * b2)
+        a4, b4, c4, e4 = f(i1, S + h * a3, dS + h * b3)
+        S = S + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
+        dS = dS + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
+        G = G + h / 6.0 * (c1 + 2 * c2 + 2 * c3 + c4)
+        dG = dG + h / 6.0 * (e1 + 2 * e2 + 2 * e3 + e4)
+    return 0.5 * (G + G.T), 0.5 * (dG + np.transpose(dG, (0, 2, 1)))
+
+
+# --------------------------------------------------------------------------------------------
+# Schatten norm (eq. 9)
+# --------------------------------------------------------------------------------------------
+
+
+def schatten(M: FloatArray, mu: float) -> float:
+    """||M||_mu = (sum_i lambda_i^mu)^(1/mu) of a symmetric positive-definite M (eq. 9).
+
+    For mu << -1 a smooth under-approximation of lambda_min: n^(1/mu) lambda_min <= ||M||_mu
+    <= lambda_min. Computed with the smallest eigenvalue factored out (no overflow).
+    """
+    lam = np.linalg.eigvalsh(M)
+    lmin = lam[0]
+    return float(lmin * np.sum((lam / lmin) ** mu) ** (1.0 / mu))
+
+
+def schatten_gradient(M: FloatArray, dM: FloatArray, mu: float) -> tuple[float, FloatArray]:
+    """||M||_mu and its gradient for dM = dM/dp of shape (P, n, n).
+
+    d||M||_mu/dp = (sum lambda^mu)^(1/mu - 1) sum_i lambda_i^(mu-1) v_i^T (dM/dp) v_i
+    (the paper's printed expression is garbled; this is the chain rule with
+    d lambda_i / dp = v_i^T (dM/dp) v_i for distinct eigenvalues).
+    """
+    lam, vec = np.linalg.eigh(M)
+    lmin = lam[0]
+    ratio = lam / lmin
+    total = np.sum(ratio**mu)
+    value = float(lmin * total ** (1.0 / mu))
+    # weights w_i = (sum lambda^mu)^(1/mu-1) lambda_i^(mu-1), scaled to avoid overflow
+    weights = total ** (1.0 / mu - 1.0) * ratio ** (mu - 1.0)
+    dlam = np.einsum("ik,pij,jk->pk", vec, dM, vec)  # (P, n)
+    return value, dlam @ weights
+
+
+# --------------------------------------------------------------------------------------------
+# Energy (eq. 6), regularity potential (eqs. 15-16), state coherency (Sec. IV-A)
+# --------------------------------------------------------------------------------------------
+
+
+def quadrature(knots: FloatArray, s_t: float, nodes_per_span: int) -> tuple[FloatArray, FloatArray]:
+    """Composite Gauss-Legendre nodes and weights on [s_t, 1], one rule per knot span."""
+    x, w = np.polynomial.legendre.leggauss(nodes_per_span)
+    breaks = np.unique(np.concatenate([[s_t], knots[(knots > s_t) & (knots <= 1.0)]]))
+    nodes, weights = [], []
+    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
+        nodes.append(0.5 * (b - a) * x + 0.5 * (a + b))
+        weights.append(0.5 * (b - a) * w)
+    if not nodes:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(nodes), np.concatenate(weights)
+
+
+def energy_density(
+    gd: FloatArray, gdd: FloatArray, T_inv: FloatArray, M: FloatArray
+) -> FloatArray:
+    """e(s) = sqrt(u^T M u) dt/ds at constant speed, shape (n_pts,).
+
+    With n = |gamma'| and chi = (x'y'' - y'x'')/n^2 (so that curvature = chi / n), the wheel speeds
+    per unit speed are T^{-1}(1, kappa) and e = |T^{-1}(n, chi)|_M, independent of v.
+    """
+    n = np.hypot(gd[:, 0], gd[:, 1])
+    chi = (gd[:, 0] * gdd[:, 1] - gd[:, 1] * gdd[:, 0]) / n**2
+    u = np.stack([n, chi], axis=1) @ T_inv.T
+    return np.asarray(np.sqrt(np.einsum("pi,ij,pj->p", u, M, u)))
+
+
+def energy(
+    ctrl: FloatArray,
+    knots: FloatArray,
+    degree: int,
+    s_t: float,
+    T_inv: FloatArray,
+    M: FloatArray,
+    nodes_per_span: int,
+) -> tuple[float, FloatArray]:
+    """Future control effort E(x_c, s_t, 1) (eq. 6 with dt/ds) and its gradient, shape (2N,)."""
+    s, w = quadrature(knots, s_t, nodes_per_span)
+    if len(s) == 0:
+        return 0.0, np.zeros(2 * ctrl.shape[0])
+    (_, gd, gdd), (_, gdt, gddt) = path_samples(ctrl, knots, degree, s, 2)
+    n = np.hypot(gd[:, 0], gd[:, 1])
+    cross = gd[:, 0] * gdd[:, 1] - gd[:, 1] * gdd[:, 0]
+    chi = cross / n**2
+    u = np.stack([n, chi], axis=1) @ T_inv.T  # (n_pts, 2)
+    e = np.sqrt(np.einsum("pi,ij,pj->p", u, M, u))
+    ndot = np.einsum("pqi,pi->pq", gdt, gd) / n[:, None]  # (n_pts, P)
+    crossdot = (
+        gdt[:, :, 0] * gdd[:, None, 1]
+        + gd[:, None, 0] * gddt[:, :, 1]
+        - gdt[:, :, 1] * gdd[:, None, 0]
+        - gd[:, None, 1] * gddt[:, :, 0]
+    )
+    chidot = crossdot / n[:, None] ** 2 - 2.0 * cross[:, None] * ndot / n[:, None] ** 3
+    udot = np.einsum("pq,i->pqi", ndot, T_inv[:, 0]) + np.einsum("pq,i->pqi", chidot, T_inv[:, 1])
+    edot = np.einsum("pqi,ij,pj->pq", udot, M, u) / e[:, None]
+    return float(w @ e), w @ edot
+
+
+def regularity_density(delta: FloatArray, delta_min: float, delta_max: float) -> tuple[FloatArray, FloatArray]:
+    """The repulsive potential of Sec. IV-B and its derivative in delta.
+
+    U(delta) = cot d + d - pi/2, d = (pi/2)(delta - delta_min)/(delta_max - delta_min), for
+    delta < delta_max, and 0 above (U and dU/d delta vanish there). d is floored at 1e-6 so that
+    a path that already crossed delta_min gives a large finite value rather than infinity.
+    """
+    scale = 0.5 * np.pi / (delta_max - delta_min)
+    d = np.clip(scale * (delta - delta_min), 1e-6, 0.5 * np.pi)
+    U = 1.0 / np.tan(d) + d - 0.5 * np.pi
+    dU = -scale / np.tan(d) ** 2
+    active = delta < delta_max
+    return np.where(active, U, 0.0), np.where(active & (d > 1e-6), dU, 0.0)
+
+
+def regularity(
+    ctrl: FloatArray,
+    knots: FloatArray,
+    degree: int,
+    s_t: float,
+    delta_min: float,
+    delta_max: float,
+    nodes_per_span: int,
+) -> tuple[float, FloatArray]:
+    """Total potential U(x_c, s_t) = int_{s_t}^1 U(|gamma'(s)|) ds (eqs. 15-16) and its gradient."""
+    s, w = quadrature(knots, s_t, nodes_per_span)
+    if len(s) == 0:
+        return 0.0, np.zeros(2 * ctrl.shape[0])
+    (_, gd), (_, gdt) = path_samples(ctrl, knots, degree, s, 1)
+    delta = np.hypot(gd[:, 0], gd[:, 1])
+    U, dU = regularity_density(delta, delta_min, delta_max)
+    ddelta = np.einsum("pqi,pi->pq", gdt, gd) / delta[:, None]
+    return float(w @ U), (w * dU) @ ddelta
+
+
+def coherency(
+    ctrl: FloatArray, knots: FloatArray, degree: int, s_t: float
+) -> tuple[FloatArray, FloatArray]:
+    """q_gamma(x_c, s_t) = (gamma(s_t), atan2(gamma'(s_t))) and J_1 = d q_gamma / d x_c (3, 2N)."""
+    (g, gd), (gt, gdt) = path_samples(ctrl, knots, degree, np.array([s_t]), 1)
+    g, gd, gt, gdt = g[0], gd[0], gt[0], gdt[0]
+    q = np.array([g[0], g[1], np.arctan2(gd[1], gd[0])])
+    n2 = gd @ gd
+    J = np.zeros((3, 2 * ctrl.shape[0]))
+    J[0] = gt[:, 0]
+    J[1] = gt[:, 1]
+    J[2] = (gd[0] * gdt[:, 1] - gd[1] * gdt[:, 0]) / n2
+    return q, J

@@ -1,0 +1,240 @@
+"""Planners: CRE, OG and random behind one protocol, and the prioritised task law they share.
+
+Every planner moves the control points x_c with the same law (Sec. IV), strict priorities:
+
+1. state coherency   o_1 = q_gamma(x_c, s_t) - q_hat(t)            (eq. 13-14, rate K_1)
+2. flatness regularity o_2 = U(x_c, s_t), active only while U > 0  (eqs. 15-18, rate K_2)
+3. energy budget     o_3 = E(x_c, s_t, 1) - (E_bar - E(s_0, s_t)) (Sec. IV-C, rate K_3)
+4. information       ascend grad log J(x_c) in the null space N_3 of the three  (Sec. IV-D)
+
+and differ only in the information measure J of task 4:
+
+- ``cre``: J = ||P^{-1}(1)||_mu, P^{-1} propagated by eq. (7) *with* the actuation noise V from the
+  planner's current filter information (or, with ``prediction = "sum"``, the literal Problem 2
+  sum P^{-1}(s_t) + P^{-1}(x_c, s_t, 1) with the future term started from zero);
+- ``og``: J = ||P^{-1}(s_t) + G_o(s_t, 1)||_mu, the observability Gramian of eqs. (3)-(4) with
+  W = R^{-1} about the current state, plus the (V-blind) filter's current information: for a
+  linear system without process noise this is exactly the information about q(t) after the
+  future measurements (the ICRA 2017 measure, with the prior it had accumulated);
+- ``random``: no task 4 (the same law keeps the seed's random path coherent, regular and on
+  budget).
+
+Task 4 ascends the gradient of log J so that one gain suits both measures (their scales differ by
+about 10x), and its displacement per update is capped at ``step_cap``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.config import PlannerConfig, RunConfig
+from sensectl.core import bspline, information, kernels, tasks, unicycle
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PlanningProblem:
+    """The fixed data of one run's planning problem (built once from a :class:`RunConfig`)."""
+
+    knots: FloatArray
+    degree: int
+    n_ctrl: int
+    markers: FloatArray  # (m, 2)
+    R: FloatArray  # (m, m) measurement-noise intensity
+    R_inv: FloatArray
+    V: FloatArray  # (2, 2) actuation-noise intensity
+    T: FloatArray  # (2, 2) wheel matrix
+    T_inv: FloatArray
+    W: FloatArray  # T V T^T
+    M: FloatArray  # (2, 2) energy weight
+    speed: float
+    energy_budget: float
+    nodes_per_span: int
+    cfg: PlannerConfig
+
+    @staticmethod
+    def from_config(config: RunConfig) -> PlanningProblem:
+        path = config.path
+        knots = bspline.clamped_uniform_knots(path.control_points, path.degree)
+        markers = np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2)
+        R = np.diag(np.asarray(config.sensing.measurement_noise, dtype=float))
+        V = np.diag(np.asarray(config.sensing.actuation_noise, dtype=float))
+        T = unicycle.wheel_matrix(config.robot.wheel_radius, config.robot.wheel_base)
+        n_spans = path.control_points - path.degree
+        return PlanningProblem(
+            knots=knots,
+            degree=path.degree,
+            n_ctrl=path.control_points,
+            markers=markers,
+            R=R,
+            R_inv=np.linalg.solve(R, np.eye(R.shape[0])),
+            V=V,
+            T=T,
+            T_inv=np.linalg.solve(T, np.eye(2)),
+            W=T @ V @ T.T,
+            M=np.diag(np.asarray(path.energy_weight, dtype=float)),
+            speed=config.robot.speed,
+            energy_budget=path.energy,
+            nodes_per_span=max(4, -(-config.planner.quadrature_nodes // n_spans)),
+            cfg=config.planner,
+        )
+
+
+@dataclass(frozen=True)
+class Objective:
+    """An information measure at the current control points: value, gradient (2N,), matrix."""
+
+    value: float
+    gradient: FloatArray
+    matrix: FloatArray
+
+
+class Planner(Protocol):
+    """What distinguishes the planners: the measure of task 4 and the filter they run."""
+
+    name: str
+
+    def filter_models_actuation_noise(self, cfg: PlannerConfig) -> bool: ...
+
+    def objective(
+        self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
+    ) -> Objective | None: ...
+
+
+class CREPlanner:
+    """Schatten norm of the CRE-predicted information P^{-1}(1) (eqs. 7, 9, 11, 19)."""
+
+    name = "cre"
+
+    def filter_models_actuation_noise(self, cfg: PlannerConfig) -> bool:
+        return True
+
+    def objective(
+        self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
+    ) -> Objective:
+        zero = np.zeros((3, 3))
+        start, add = (info, zero) if problem.cfg.prediction == "propagated" else (zero, info)
+        value, grad, matrix = kernels.cre_cost_grad(
+            np.ascontiguousarray(ctrl), problem.knots, problem.degree, float(s_t), start, add,
+            problem.markers, problem.R_inv, problem.W, problem.speed,
+            problem.cfg.horizon_steps, problem.cfg.schatten_mu,
+        )
+        return Objective(float(value), grad, matrix)
+
+
+class OGPlanner:
+    """Schatten norm of the filter information plus the observability Gramian (eqs. 3-4, 9)."""
+
+    name = "og"
+
+    def filter_models_actuation_noise(self, cfg: PlannerConfig) -> bool:
+        return cfg.og_models_actuation_noise
+
+    def objective(
+        self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
+    ) -> Objective:
+        value, grad, matrix = kernels.og_cost_grad(
+            np.ascontiguousarray(ctrl), problem.knots, problem.degree, float(s_t), info,
+            problem.markers, problem.R_inv, problem.speed,
+            problem.cfg.horizon_steps, problem.cfg.schatten_mu,
+        )
+        return Objective(float(value), grad, matrix)
+
+
+class RandomPlanner:
+    """No information task: the seed's random path kept coherent, regular and on budget."""
+
+    name = "random"
+
+    def filter_models_actuation_noise(self, cfg: PlannerConfig) -> bool:
+        return True
+
+    def objective(
+        self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
+    ) -> None:
+        return None
+
+
+#: Planner registry: scenario files name planners, never import paths.
+PLANNERS: dict[str, Callable[[], Planner]] = {
+    "cre": CREPlanner,
+    "og": OGPlanner,
+    "random": RandomPlanner,
+}
+
+
+def make_planner(name: str) -> Planner:
+    try:
+        return PLANNERS[name]()
+    except KeyError:
+        raise ValueError(f"unknown planner {name!r}; known: {', '.join(PLANNERS)}") from None
+
+
+@dataclass(frozen=True)
+class LawStep:
+    """One update of the task law: the new control points and what it saw."""
+
+    ctrl: FloatArray  # (N, 2) after the update
+    coherency_error: FloatArray  # (3,) q_gamma(s_t) - q_hat before the update (angle wrapped)
+    regularity: float  # U before the update
+    energy_error: float  # o_3 before the update
+    objective: Objective | None  # task 4's measure at the control points before the update
+    kept: tuple[bool, ...]  # which constraint tasks entered the stack
+
+
+def to_params(ctrl: FloatArray) -> FloatArray:
+    """(N, 2) control points -> p = (x_1 .. x_N, y_1 .. y_N)."""
+    return np.ascontiguousarray(ctrl.T).ravel()
+
+
+def from_params(p: FloatArray) -> FloatArray:
+    """p = (x_1 .. x_N, y_1 .. y_N) -> (N, 2) control points."""
+    return np.ascontiguousarray(p.reshape(2, -1).T)
+
+
+def law_step(
+    problem: PlanningProblem,
+    planner: Planner,
+    ctrl: FloatArray,
+    s_t: float,
+    q_hat: FloatArray,
+    info: FloatArray,
+    energy_spent: float,
+) -> LawStep:
+    """Advance the control points by one planner period under the prioritised law."""
+    cfg = problem.cfg
+    dt = cfg.period
+    q_gamma, J1 = information.coherency(ctrl, problem.knots, problem.degree, s_t)
+    o1 = q_gamma - q_hat
+    o1[2] = float(unicycle.wrap_angle(o1[2]))
+    U, J2 = information.regularity(
+        ctrl, problem.knots, problem.degree, s_t, cfg.delta_min, cfg.delta_max,
+        problem.nodes_per_span,
+    )
+    E, J3 = information.energy(
+        ctrl, problem.knots, problem.degree, s_t, problem.T_inv, problem.M, problem.nodes_per_span
+    )
+    o3 = E - (problem.energy_budget - energy_spent)
+    stack: list[tuple[FloatArray, FloatArray]] = [(J1, -cfg.gain_coherency * o1)]
+    if U > 0.0:
+        stack.append((J2[None, :], np.array([-cfg.gain_regularity * U])))
+    stack.append((J3[None, :], np.array([-cfg.gain_energy * o3])))
+    u, N, kept = tasks.prioritized_velocity(stack, None, 2 * problem.n_ctrl)
+    if U <= 0.0:
+        kept.insert(1, False)
+    objective = planner.objective(problem, ctrl, s_t, info)
+    step = dt * u
+    if objective is not None and objective.value > 0.0:
+        ascent = dt * cfg.gain_information * (N @ (objective.gradient / objective.value))
+        norm = float(np.linalg.norm(ascent))
+        if norm > cfg.step_cap:
+            ascent *= cfg.step_cap / norm
+        step = step + ascent
+    new_ctrl = from_params(to_params(ctrl) + step)
+    return LawStep(new_ctrl, o1, float(U), float(o3), objective, tuple(kept))

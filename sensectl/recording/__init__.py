@@ -1,0 +1,228 @@
+"""Recordings of one run: ``recording.rrd`` (Rerun) and ``recording.mcap`` (Foxglove).
+
+Two adapters, one per SDK, and the only modules of sensectl that import them:
+
+- :mod:`sensectl.recording.rerun`: :func:`~sensectl.recording.rerun.write_rrd`, ``view``;
+- :mod:`sensectl.recording.mcap`: :func:`~sensectl.recording.mcap.write_mcap`.
+
+This package itself imports neither SDK at import time (``import rerun`` alone costs ~0.4 s):
+the adapters load on the first call of :func:`write_recordings` or :func:`view`. What both
+adapters draw from a :class:`~sensectl.runresult.RunResult` -- covariance ellipses, sampled
+splines, wrapped errors, timestamps, metadata -- is computed here, once, vectorised over steps.
+
+Time is simulation time everywhere: Rerun's ``sim_time`` timeline and MCAP's ``log_time`` /
+``publish_time`` are both ``round(t * 1e9)`` nanoseconds since the start of the run.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+import uuid
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import BSpline
+
+from sensectl import __version__
+from sensectl.runresult import RunResult
+
+__all__ = [
+    "MCAP_NAME",
+    "RRD_NAME",
+    "RecordingError",
+    "atomic_output",
+    "covariance_ellipses",
+    "plan_control_points",
+    "recording_id",
+    "recording_metadata",
+    "sample_splines",
+    "time_ns",
+    "view",
+    "wrap_angle",
+    "write_recordings",
+]
+
+FloatArray = NDArray[np.float64]
+
+RRD_NAME = "recording.rrd"
+MCAP_NAME = "recording.mcap"
+
+#: Radius of the drawn position-uncertainty ellipse, in standard deviations.
+ELLIPSE_SIGMA = 3.0
+#: Vertices of one ellipse (the closed strip repeats the first one).
+ELLIPSE_POINTS = 48
+#: Samples of one drawn spline on s in [0, 1].
+SPLINE_SAMPLES = 100
+
+
+class RecordingError(Exception):
+    """A recording cannot be written or shown (the message says what to do instead)."""
+
+
+def write_recordings(result: RunResult, run_dir: Path, metadata: Mapping[str, str]) -> list[Path]:
+    """Write ``run_dir/recording.rrd`` and ``run_dir/recording.mcap``, each atomically.
+
+    Each file is first written completely to a temporary file in ``run_dir`` and then renamed
+    over its final name (``os.replace``), so a reader never sees a partial recording and a
+    failure part-way leaves no new file (and no temporary one) behind.
+
+    Parameters
+    ----------
+    result : RunResult
+        The run to draw.
+    run_dir : Path
+        The run's folder (created if missing).
+    metadata : mapping of str to str
+        At least ``scenario``; ``planner`` and ``seed`` default to the summary's, ``version``
+        to sensectl's. Stored as Rerun recording properties and an MCAP metadata record.
+
+    Returns
+    -------
+    list of Path
+        ``[run_dir / "recording.rrd", run_dir / "recording.mcap"]``.
+    """
+    from sensectl.recording.mcap import write_mcap
+    from sensectl.recording.rerun import write_rrd
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    rrd, mcap = run_dir / RRD_NAME, run_dir / MCAP_NAME
+    write_rrd(result, rrd, metadata)
+    write_mcap(result, mcap, metadata)
+    return [rrd, mcap]
+
+
+def view(run_dir: Path) -> None:
+    """Open ``run_dir/recording.rrd`` in the Rerun viewer (:func:`.rerun.view`)."""
+    from sensectl.recording.rerun import view as _view
+
+    _view(run_dir)
+
+
+@contextmanager
+def atomic_output(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success fsync it and rename it to ``path``.
+
+    On any exception the temporary file is removed and ``path`` is left as it was.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def recording_metadata(result: RunResult, metadata: Mapping[str, str]) -> dict[str, str]:
+    """The metadata stored in both files: the caller's, completed from the run's summary.
+
+    Keys always present: ``scenario``, ``planner``, ``seed``, ``status``, ``version``
+    (sensectl's), ``created`` (wall-clock UTC, ISO 8601). Caller's keys win.
+    """
+    summary = result.summary
+    out = {
+        "scenario": "unnamed",
+        "planner": str(summary.get("planner", "")),
+        "seed": str(summary.get("seed", "")),
+        "status": str(summary.get("status", "")),
+        "version": __version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    out.update({str(k): str(v) for k, v in metadata.items()})
+    return out
+
+
+def recording_id(metadata: Mapping[str, str]) -> str:
+    """A deterministic UUID for one run: the same scenario, planner, seed, version -> same id."""
+    key = "|".join(f"{k}={metadata.get(k, '')}" for k in ("scenario", "planner", "seed", "version"))
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, "sensectl:" + key))
+
+
+def time_ns(t: FloatArray) -> NDArray[np.int64]:
+    """Simulation time [s] -> integer nanoseconds, same shape (the clock of both files)."""
+    return np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def wrap_angle(a: FloatArray) -> FloatArray:
+    """Angle(s) wrapped to [-pi, pi), same shape."""
+    return np.asarray((np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi, dtype=np.float64)
+
+
+def covariance_ellipses(
+    x: FloatArray,
+    y: FloatArray,
+    p_xx: FloatArray,
+    p_xy: FloatArray,
+    p_yy: FloatArray,
+    n_sigma: float = ELLIPSE_SIGMA,
+    n_points: int = ELLIPSE_POINTS,
+) -> FloatArray:
+    """Closed ``n_sigma`` ellipses of the position covariances, one per step.
+
+    The ellipse ``{mu + n_sigma L u : |u| = 1}`` with ``L L^T = [[P_xx, P_xy], [P_xy, P_yy]]``
+    (closed-form 2x2 Cholesky; a non-positive pivot is clipped to 0, so a degenerate covariance
+    draws a segment instead of failing).
+
+    Parameters
+    ----------
+    x, y, p_xx, p_xy, p_yy : ndarray, shape (n,)
+        Centres and the position block of the covariance.
+
+    Returns
+    -------
+    ndarray, shape (n, n_points + 1, 2)
+        Vertices; the last repeats the first.
+    """
+    l11 = np.sqrt(np.clip(p_xx, 0.0, None))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        l21 = np.where(l11 > 0.0, p_xy / l11, 0.0)
+    l22 = np.sqrt(np.clip(p_yy - l21**2, 0.0, None))
+    phi = np.linspace(0.0, 2.0 * np.pi, n_points + 1)
+    phi[-1] = 0.0
+    c, s = np.cos(phi), np.sin(phi)
+    out = np.empty((len(x), n_points + 1, 2))
+    out[..., 0] = x[:, None] + n_sigma * l11[:, None] * c
+    out[..., 1] = y[:, None] + n_sigma * (l21[:, None] * c + l22[:, None] * s)
+    return out
+
+
+def plan_control_points(plan: Mapping[str, FloatArray], n_ctrl: int) -> FloatArray:
+    """Control points of every plan row, shape (rows, N, 2), from ``ctrl_x_j`` / ``ctrl_y_j``."""
+    cx = np.stack([plan[f"ctrl_x_{j + 1}"] for j in range(n_ctrl)], axis=-1)
+    cy = np.stack([plan[f"ctrl_y_{j + 1}"] for j in range(n_ctrl)], axis=-1)
+    return np.asarray(np.stack([cx, cy], axis=-1), dtype=np.float64)
+
+
+def sample_splines(
+    knots: FloatArray, degree: int, ctrl: FloatArray, n_samples: int = SPLINE_SAMPLES
+) -> FloatArray:
+    """Sample clamped B-splines on s in [0, 1], all at once.
+
+    Parameters
+    ----------
+    knots : ndarray, shape (N + degree + 1,)
+    degree : int
+    ctrl : ndarray, shape (rows, N, 2) or (N, 2)
+        Control points of one or many splines on the same knots.
+
+    Returns
+    -------
+    ndarray, shape (rows, n_samples, 2) or (n_samples, 2)
+    """
+    ctrl = np.asarray(ctrl, dtype=np.float64)
+    n_ctrl = len(knots) - degree - 1
+    basis = BSpline(np.asarray(knots, dtype=np.float64), np.eye(n_ctrl), degree)(
+        np.linspace(0.0, 1.0, n_samples)
+    )  # (n_samples, N)
+    return np.asarray(basis @ ctrl, dtype=np.float64)

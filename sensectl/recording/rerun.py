@@ -1,0 +1,456 @@
+"""Rerun adapter (rerun-sdk 0.41): one run -> ``recording.rrd`` with its blueprint.
+
+The only module of sensectl that imports ``rerun``. One explicit
+``rr.RecordingStream(application_id="sensectl", recording_id=...)`` per file, never ``rr.init``
+or any global/thread-local stream, and columns sent in bulk with ``send_columns`` (one call per
+entity, no per-step Python loop). Two timelines: ``sim_time`` (a duration, simulation seconds)
+and ``step`` (the simulation step index; plan rows carry the step they happened in).
+
+Entity paths
+------------
+``map/markers``                   Points2D, static: marker positions, labelled ``m1 .. mm``
+``map/paths/initial``             LineStrips2D, static: initial guess (before pre-planning)
+``map/paths/preplanned``          LineStrips2D, static: path when the robot starts moving
+``map/paths/final``               LineStrips2D, static: path at the end of the run
+``map/truth/trail``               LineStrips2D per step: true positions so far (decimated prefix
+                                  + the current position)
+``map/truth/pose``                Arrows2D per step: true position and heading
+``map/estimate/trail``            LineStrips2D per step: estimated positions so far
+``map/estimate/pose``             Arrows2D per step: estimated position and heading
+``map/estimate/covariance``       LineStrips2D per step: closed 3-sigma ellipse, P's position block
+``map/plan/spline``               LineStrips2D per plan row: the planned path, 100 samples on [0, 1]
+``map/plan/control_points``       Points2D per plan row: its control points
+``map/plan/control_polygon``      LineStrips2D per plan row: the control polygon
+``plots/information/*``           Scalars: lambda_min / lambda_max of the consistent P^-1
+                                  (``lambda_min``, ``lambda_max``), of the filter's
+                                  (``filter_lambda_min``, ``filter_lambda_max``), and the planner's
+                                  prediction (``pred_lambda_min``, per plan row)
+``plots/error/{x,y,theta}``       Scalars: estimate - truth (theta wrapped)
+``plots/energy/{spent,budget}``   Scalars: energy spent so far and the budget E_bar
+``plots/planner/cost``            Scalars per plan row (absent when all NaN, e.g. ``random``)
+``metadata``                      TextDocument, static: scenario, planner, seed, version, status
+``__properties/sensectl``         recording property with the same key-value pairs
+
+Reading back (tests): ``rerun.chunk.RrdReader(path)`` -- ``rerun.dataframe`` and
+``rr.recording.load_recording`` no longer exist in 0.41 -- and ``rerun rrd verify``.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+from numpy.typing import NDArray
+from rerun.error_utils import catch_and_log_exceptions
+
+from sensectl.recording import (
+    RRD_NAME,
+    RecordingError,
+    atomic_output,
+    covariance_ellipses,
+    plan_control_points,
+    recording_id,
+    recording_metadata,
+    sample_splines,
+    time_ns,
+    wrap_angle,
+)
+from sensectl.runresult import RunResult
+
+__all__ = ["RecordingError", "blueprint", "view", "write_rrd"]
+
+FloatArray = NDArray[np.float64]
+
+APPLICATION_ID = "sensectl"
+#: Longest prefix (in vertices) of a drawn trail; older vertices are decimated to keep the file
+#: O(n * TRAIL_VERTICES) instead of O(n^2).
+TRAIL_VERTICES = 100
+#: Rows per ``send_columns`` call (one chunk) of the map entities. ``rerun rrd verify`` (and any
+#: reader that walks a chunk row by row) is quadratic in the rows of a chunk of list-valued
+#: components: 1600 ellipses in one chunk take 3 s to verify, in blocks of 200 rows 0.5 s.
+BLOCK_ROWS = 200
+#: Length [m] of the drawn heading arrows.
+ARROW_LENGTH = 0.5
+
+_TRUTH = (46, 160, 67)
+_ESTIMATE = (31, 119, 180)
+_COVARIANCE = (255, 127, 14)
+_PLAN = (148, 103, 189)
+_MARKER = (214, 39, 40)
+_GREY = (150, 150, 150)
+
+
+def write_rrd(result: RunResult, path: Path, metadata: Mapping[str, str]) -> None:
+    """Write one run as a Rerun recording with an embedded blueprint, atomically.
+
+    Parameters
+    ----------
+    result : RunResult
+        ``timeseries`` columns of shape (n,), ``plan`` columns of shape (rows,).
+    path : Path
+        Destination ``.rrd``; written through a temporary file in the same folder + rename.
+    metadata : mapping of str to str
+        Completed by :func:`sensectl.recording.recording_metadata`.
+    """
+    meta = recording_metadata(result, metadata)
+    with atomic_output(Path(path)) as tmp:
+        rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=recording_id(meta))
+        try:
+            # Strict for this thread only: a misuse of the SDK raises instead of warning and
+            # silently dropping a column (rerun's default).
+            with catch_and_log_exceptions(strict=True):
+                rec.save(tmp, default_blueprint=blueprint(result))
+                _log_run(rec, result, meta)
+            rec.flush()
+        finally:
+            rec.disconnect()
+
+
+def view(run_dir: Path) -> None:
+    """Spawn the Rerun viewer on ``run_dir/recording.rrd`` (returns at once).
+
+    Raises
+    ------
+    RecordingError
+        If the file is missing, if no display is available (Linux without ``DISPLAY`` or
+        ``WAYLAND_DISPLAY``: the message says how to view it elsewhere or in a browser), or if
+        the ``rerun`` executable cannot be found.
+    """
+    path = Path(run_dir) / RRD_NAME
+    if not path.is_file():
+        raise RecordingError(
+            f"no Rerun recording at {path} (was the run made with --no-record, or not finished?)"
+        )
+    if (
+        platform.system() == "Linux"
+        and not os.environ.get("DISPLAY")
+        and not os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise RecordingError(
+            f"no display here (neither DISPLAY nor WAYLAND_DISPLAY is set), so the Rerun viewer "
+            f"cannot open a window. Instead: copy {path} to a machine with a display and run "
+            f"`rerun {path.name}` there; or serve it to a browser with "
+            f"`rerun --web-viewer {path}` (web viewer on port 9090, data on gRPC port 9876; "
+            f"over SSH forward both, e.g. `ssh -L 9090:localhost:9090 -L 9876:localhost:9876`)."
+        )
+    exe = _rerun_executable()
+    subprocess.Popen(  # noqa: S603 - fixed executable, the path is an argument, no shell
+        [exe, str(path)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+
+
+def _rerun_executable() -> str:
+    """The ``rerun`` CLI of this environment (beside the interpreter), else the one on PATH."""
+    beside = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    if beside.is_file():
+        return str(beside)
+    found = shutil.which("rerun")
+    if found is None:
+        raise RecordingError("the `rerun` executable was not found (pip install rerun-sdk)")
+    return found
+
+
+def blueprint(result: RunResult) -> rrb.Blueprint:
+    """The layout the file opens with: the map beside a column of time-series plots."""
+    x_range, y_range = _map_bounds(result)
+    plots = [
+        rrb.TimeSeriesView(origin="plots/information", name="information: eigenvalues of P^-1"),
+        rrb.TimeSeriesView(origin="plots/error", name="estimation error (estimate - truth)"),
+        rrb.TimeSeriesView(origin="plots/energy", name="energy"),
+    ]
+    if _has_cost(result):
+        plots.append(rrb.TimeSeriesView(origin="plots/planner", name="planner cost"))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(
+                    origin="map",
+                    name="map",
+                    visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range),
+                ),
+                rrb.TextDocumentView(origin="metadata", name="run"),
+                row_shares=[6, 1],
+            ),
+            rrb.Vertical(*plots),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline="sim_time"),
+        collapse_panels=True,
+    )
+
+
+# --- drawing ---------------------------------------------------------------------------------
+
+
+class _Timeline:
+    """Rows on both timelines: ``sim_time`` (ns, a duration) and ``step``; sends in blocks."""
+
+    def __init__(self, rec: rr.RecordingStream, t: FloatArray, steps: NDArray[np.int64]) -> None:
+        self.rec = rec
+        self.t_ns = time_ns(t).astype("timedelta64[ns]")
+        self.steps = np.asarray(steps, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def send(self, entity: str, make: Callable[[int, int], Iterable[Any]]) -> None:
+        """``send_columns`` of the rows ``[a, b)`` made by ``make(a, b)``, BLOCK_ROWS at a time."""
+        for a in range(0, len(self), BLOCK_ROWS):
+            b = min(a + BLOCK_ROWS, len(self))
+            self.rec.send_columns(
+                entity,
+                indexes=[
+                    rr.TimeColumn("sim_time", duration=self.t_ns[a:b]),
+                    rr.TimeColumn("step", sequence=self.steps[a:b]),
+                ],
+                columns=make(a, b),
+            )
+
+    def send_arrows(self, entity: str, origins: FloatArray, vectors: FloatArray) -> None:
+        """One arrow per row, ``origins`` and ``vectors`` of shape (rows, 2)."""
+        self.send(
+            entity,
+            lambda a, b: rr.Arrows2D.columns(origins=origins[a:b], vectors=vectors[a:b]),
+        )
+
+    def send_points(self, entity: str, points: FloatArray) -> None:
+        """``k`` points per row, ``points`` of shape (rows, k, 2)."""
+        k = points.shape[1]
+        self.send(
+            entity,
+            lambda a, b: rr.Points2D.columns(positions=points[a:b].reshape(-1, 2)).partition(
+                np.full(b - a, k)
+            ),
+        )
+
+    def send_strips(self, entity: str, vertices: FloatArray, lengths: NDArray[np.int64]) -> None:
+        """One line strip per row: row i is ``vertices[offsets[i]:offsets[i + 1]]``."""
+        offsets = np.concatenate([[0], np.cumsum(lengths)])
+        self.send(
+            entity,
+            lambda a, b: _strip_column(vertices[offsets[a] : offsets[b]], lengths[a:b]),
+        )
+
+
+def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]) -> None:
+    ts, plan = result.timeseries, result.plan
+    t = np.asarray(ts["t"], dtype=np.float64)
+    n = len(t)
+    per_step = _Timeline(rec, t, np.arange(n))
+    t_plan = np.asarray(plan["t"], dtype=np.float64)
+    # A plan row happens during the last step that started at or before it.
+    per_update = _Timeline(
+        rec, t_plan, np.clip(np.searchsorted(t, t_plan + 1e-12, side="right") - 1, 0, n - 1)
+    )
+
+    _log_metadata(rec, meta)
+    _log_static_map(rec, result)
+
+    # Poses and trails, per step.
+    for who, color, xs, ys, th in (
+        ("truth", _TRUTH, ts["x"], ts["y"], ts["theta"]),
+        ("estimate", _ESTIMATE, ts["x_hat"], ts["y_hat"], ts["theta_hat"]),
+    ):
+        xy = np.column_stack([xs, ys])
+        heading = ARROW_LENGTH * np.column_stack([np.cos(th), np.sin(th)])
+        per_step.send_arrows(f"map/{who}/pose", xy, heading)
+        rec.log(f"map/{who}/pose", rr.Arrows2D.from_fields(colors=color, radii=0.03), static=True)
+        per_step.send_strips(f"map/{who}/trail", *_trails(xy))
+        rec.log(
+            f"map/{who}/trail", rr.LineStrips2D.from_fields(colors=color, radii=0.015), static=True
+        )
+
+    ellipses = covariance_ellipses(ts["x_hat"], ts["y_hat"], ts["P_xx"], ts["P_xy"], ts["P_yy"])
+    per_step.send_strips("map/estimate/covariance", *_flat(ellipses))
+    rec.log(
+        "map/estimate/covariance",
+        rr.LineStrips2D.from_fields(colors=_COVARIANCE, radii=0.01, labels="3σ"),
+        static=True,
+    )
+
+    # The plan, per planner update.
+    n_ctrl = result.final_ctrl.shape[0]
+    ctrl = plan_control_points(plan, n_ctrl)  # (rows, N, 2)
+    per_update.send_strips(
+        "map/plan/spline", *_flat(sample_splines(result.knots, result.degree, ctrl))
+    )
+    rec.log("map/plan/spline", rr.LineStrips2D.from_fields(colors=_PLAN, radii=0.02), static=True)
+    per_update.send_points("map/plan/control_points", ctrl)
+    rec.log(
+        "map/plan/control_points", rr.Points2D.from_fields(colors=_PLAN, radii=0.08), static=True
+    )
+    per_update.send_strips("map/plan/control_polygon", *_flat(ctrl))
+    rec.log(
+        "map/plan/control_polygon",
+        rr.LineStrips2D.from_fields(colors=(*_PLAN, 110), radii=0.008),
+        static=True,
+    )
+
+    # Time series (one list<f64> per row: cheap to read back, sent whole).
+    series: list[tuple[str, str, Any, _Timeline]] = [
+        ("plots/information/lambda_min", "λ_min(P⁻¹) consistent", ts["info_lambda_min"], per_step),
+        ("plots/information/lambda_max", "λ_max(P⁻¹) consistent", ts["info_lambda_max"], per_step),
+        (
+            "plots/information/filter_lambda_min",
+            "λ_min(P⁻¹) filter",
+            ts["filter_info_lambda_min"],
+            per_step,
+        ),
+        (
+            "plots/information/filter_lambda_max",
+            "λ_max(P⁻¹) filter",
+            ts["filter_info_lambda_max"],
+            per_step,
+        ),
+        (
+            "plots/information/pred_lambda_min",
+            "λ_min(P⁻¹) predicted by the planner",
+            plan["pred_lambda_min"],
+            per_update,
+        ),
+        ("plots/error/x", "x̂ − x [m]", ts["x_hat"] - ts["x"], per_step),
+        ("plots/error/y", "ŷ − y [m]", ts["y_hat"] - ts["y"], per_step),
+        ("plots/error/theta", "θ̂ − θ [rad]", wrap_angle(ts["theta_hat"] - ts["theta"]), per_step),
+        ("plots/energy/spent", "energy spent", ts["energy"], per_step),
+        ("plots/energy/budget", "budget Ē", np.full(n, float(result.energy_budget)), per_step),
+    ]
+    if _has_cost(result):
+        series.append(("plots/planner/cost", "planner cost", plan["cost"], per_update))
+    for entity, name, values, timeline in series:
+        values = np.asarray(values, dtype=np.float64)
+        if timeline is per_update and not np.isfinite(values).any():
+            continue  # e.g. pred_lambda_min of the random planner
+        rec.send_columns(
+            entity,
+            indexes=[
+                rr.TimeColumn("sim_time", duration=timeline.t_ns),
+                rr.TimeColumn("step", sequence=timeline.steps),
+            ],
+            columns=rr.Scalars.columns(scalars=values),
+        )
+        rec.log(entity, rr.SeriesLines(names=name), static=True)
+
+
+def _log_metadata(rec: rr.RecordingStream, meta: Mapping[str, str]) -> None:
+    rec.send_recording_name(f"{meta['scenario']} / {meta['planner']} / seed {meta['seed']}")
+    rec.send_property("sensectl", rr.AnyValues(**cast(dict[str, Any], dict(meta))))
+    table = "\n".join(f"| {k} | {v} |" for k, v in meta.items())
+    rec.log(
+        "metadata",
+        rr.TextDocument(f"| key | value |\n|---|---|\n{table}\n", media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
+
+
+def _log_static_map(rec: rr.RecordingStream, result: RunResult) -> None:
+    markers = np.asarray(result.markers, dtype=np.float64).reshape(-1, 2)
+    rec.log(
+        "map/markers",
+        rr.Points2D(
+            markers,
+            radii=0.15,
+            colors=_MARKER,
+            labels=[f"m{i + 1}" for i in range(len(markers))],
+        ),
+        static=True,
+    )
+    for name, ctrl, color in (
+        ("initial", result.initial_ctrl, (*_GREY, 160)),
+        ("preplanned", result.preplanned_ctrl, (*_PLAN, 140)),
+        ("final", result.final_ctrl, (*_PLAN, 255)),
+    ):
+        rec.log(
+            f"map/paths/{name}",
+            rr.LineStrips2D(
+                [sample_splines(result.knots, result.degree, ctrl)],
+                radii=0.012,
+                colors=color,
+                labels=f"{name} path",
+            ),
+            static=True,
+        )
+
+
+def _trails(xy: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Vertices of the trail at every step, flattened: row i is ``xy[0:i:d]`` then ``xy[i]``.
+
+    ``d = ceil(n / TRAIL_VERTICES)``, so each row has at most ``TRAIL_VERTICES + 1`` vertices.
+
+    Returns
+    -------
+    vertices : ndarray, shape (sum(lengths), 2)
+    lengths : ndarray, shape (n,)
+    """
+    n = len(xy)
+    d = max(1, -(-n // TRAIL_VERTICES))
+    rows = np.arange(n)
+    lengths = -(-rows // d) + 1  # ceil(i / d) decimated vertices, then the current one
+    starts = np.cumsum(lengths) - lengths
+    row_of = np.repeat(rows, lengths)
+    pos = np.arange(int(lengths.sum())) - starts[row_of]
+    idx = np.where(pos == lengths[row_of] - 1, row_of, pos * d)
+    return xy[idx], lengths.astype(np.int64)
+
+
+def _flat(strips: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Equal-length strips, shape (rows, m, 2) -> (vertices (rows * m, 2), lengths (rows,))."""
+    rows, m = strips.shape[:2]
+    return strips.reshape(-1, 2), np.full(rows, m, dtype=np.int64)
+
+
+def _strip_column(vertices: FloatArray, lengths: NDArray[np.int64]) -> rr.ComponentColumnList:
+    """One variable-length line strip per row, built as one Arrow array (no per-row Python).
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (sum(lengths), 2)
+    lengths : ndarray, shape (rows,)
+        Vertices of each row's strip.
+    """
+    strip_type = rr.components.LineStrip2D.arrow_type()  # list<fixed_size_list<float32, 2>>
+    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]), type=pa.int32())
+    flat = pa.array(np.ascontiguousarray(vertices, dtype=np.float32).reshape(-1))
+    points = pa.FixedSizeListArray.from_arrays(flat, type=strip_type.value_type)
+    strips = pa.ListArray.from_arrays(offsets, points, type=strip_type)
+    return rr.LineStrips2D.columns(strips=strips)  # an Arrow array of the exact type is taken as is
+
+
+def _has_cost(result: RunResult) -> bool:
+    cost = result.plan.get("cost")
+    return cost is not None and bool(np.isfinite(np.asarray(cost, dtype=np.float64)).any())
+
+
+def _map_bounds(result: RunResult) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Axis ranges covering markers, trajectories and every drawn path, with a 10 % margin."""
+    ts = result.timeseries
+    pts = [
+        np.asarray(result.markers, dtype=np.float64).reshape(-1, 2),
+        np.column_stack([ts["x"], ts["y"]]),
+        np.column_stack([ts["x_hat"], ts["y_hat"]]),
+        np.asarray(result.initial_ctrl, dtype=np.float64),
+        np.asarray(result.final_ctrl, dtype=np.float64),
+    ]
+    allp = np.concatenate(pts)
+    allp = allp[np.isfinite(allp).all(axis=1)]
+    if len(allp) == 0:
+        return (-1.0, 1.0), (-1.0, 1.0)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    centre, half = (lo + hi) / 2.0, np.maximum((hi - lo) / 2.0 * 1.1, 1.0)
+    return (
+        (float(centre[0] - half[0]), float(centre[0] + half[0])),
+        (float(centre[1] - half[1]), float(centre[1] + half[1])),
+    )

@@ -1,0 +1,580 @@
+"""The report as a document: its content (:func:`document`), and Markdown, HTML and JSON forms.
+
+The document is a flat list of blocks (headings, paragraphs, tables, images) built once from a
+:class:`ReportData`; :func:`to_markdown` and :func:`to_html` only differ in syntax, so the two
+files always say the same thing. The HTML is self-contained: inline CSS and the figures embedded
+as base64 PNG. :func:`to_json` gives every number of the report with NaN as ``None``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sensectl.report.stats import (
+    BOOTSTRAP_RESAMPLES,
+    CI_LEVEL,
+    DESCRIBE_METRICS,
+    HEADLINE_METRICS,
+    LOWER_IS_BETTER,
+    METRIC_LABELS,
+    MIN_GROUP,
+    NEES_LEVEL,
+    PAPER_TABLE1,
+    STATE_DIM,
+)
+
+#: Significance level at which the comparison table names a winner (after Holm).
+ALPHA = 0.05
+#: Significant digits of numbers in tables.
+DIGITS = 4
+
+# ---------------------------------------------------------------------------------------------
+# Report content
+
+
+@dataclass(frozen=True)
+class FigureRef:
+    """A figure of the report: its path relative to the report folder and its caption."""
+
+    path: str
+    caption: str
+
+
+@dataclass(frozen=True)
+class Section:
+    """Everything reported for one grid point (or the whole folder without a grid)."""
+
+    point: str | None
+    values: dict[str, Any]
+    table1: pd.DataFrame
+    table1_like: bool
+    describe: pd.DataFrame
+    nees: pd.DataFrame
+    comparisons: pd.DataFrame
+    figures: tuple[FigureRef, ...] = ()
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """The analysed results folder: what :func:`document` and :func:`to_json` present."""
+
+    root: Path
+    name: str
+    manifest: dict[str, Any]
+    planners: tuple[str, ...]
+    grid_params: tuple[str, ...]
+    counts: pd.DataFrame
+    not_ok: pd.DataFrame
+    sections: tuple[Section, ...]
+    stats: pd.DataFrame
+    trends: tuple[FigureRef, ...] = field(default=())
+
+    @property
+    def has_grid(self) -> bool:
+        return any(s.point is not None for s in self.sections)
+
+
+# ---------------------------------------------------------------------------------------------
+# Blocks
+
+
+@dataclass(frozen=True)
+class Heading:
+    text: str
+    level: int = 2
+
+
+@dataclass(frozen=True)
+class Paragraph:
+    text: str
+
+
+@dataclass(frozen=True)
+class Table:
+    header: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    caption: str = ""
+
+
+@dataclass(frozen=True)
+class Image:
+    path: str
+    caption: str
+
+
+Block = Heading | Paragraph | Table | Image
+
+
+# ---------------------------------------------------------------------------------------------
+# Formatting
+
+
+def _missing(value: Any) -> bool:
+    if value is None or value is pd.NA:
+        return True
+    return isinstance(value, float | np.floating) and not math.isfinite(float(value))
+
+
+def num(value: Any, digits: int = DIGITS) -> str:
+    """A number for a table: ``digits`` significant digits, ints as ints, missing as "–"."""
+    if _missing(value):
+        return "–"
+    if isinstance(value, bool | np.bool_):
+        return "yes" if value else "no"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        return f"{float(value):.{digits}g}"
+    return str(value)
+
+
+def pval(value: Any) -> str:
+    """A p-value: three significant digits."""
+    return num(value, 3)
+
+
+def _values_text(values: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k} = {num(v)}" for k, v in values.items())
+
+
+def _section_title(section: Section) -> str:
+    if section.point is None:
+        return "Results"
+    return f"Grid point {section.point}: {_values_text(section.values)}"
+
+
+# ---------------------------------------------------------------------------------------------
+# Tables of the document
+
+
+def _table1(section: Section) -> Table:
+    header = ("planner", "seed", "x [m]", "y [m]", "θ [rad]", "x̂ [m]", "ŷ [m]", "θ̂ [rad]",
+              "e_x [1e-3 m]", "e_y [1e-3 m]", "e_θ [1e-3 rad]",
+              "λmin(P⁻¹) consistent", "λmax(P⁻¹) consistent",
+              "λmin(P⁻¹) filter", "λmax(P⁻¹) filter")
+    state = ("x", "y", "theta", "x_hat", "y_hat", "theta_hat")
+    errors = ("err_x", "err_y", "err_theta")
+    info = ("info_lambda_min", "info_lambda_max", "filter_info_lambda_min",
+            "filter_info_lambda_max")
+    rows: list[tuple[str, ...]] = []
+    for rec in section.table1.to_dict("records"):
+        rows.append((str(rec["planner"]), num(rec.get("seed")),
+                     *(num(rec.get(c)) for c in state),
+                     *(num(1e3 * rec[c] if not _missing(rec.get(c)) else None) for c in errors),
+                     *(num(rec.get(c)) for c in info)))
+        paper = PAPER_TABLE1.get(str(rec["planner"])) if section.table1_like else None
+        if paper is not None:
+            rows.append((f"{rec['planner']} (paper)", "–",
+                         *(num(paper[c]) for c in state),
+                         *(num(1e3 * paper[c]) for c in errors),
+                         num(paper["info_lambda_min"]), num(paper["info_lambda_max"]), "–", "–"))
+    return Table(header, tuple(rows))
+
+
+def _describe(section: Section) -> Table:
+    header = ("planner", "n", *(METRIC_LABELS[m] for m in DESCRIBE_METRICS))
+    rows = []
+    for rec in section.describe.to_dict("records"):
+        cells = [str(rec["planner"]), num(rec["n"])]
+        for m in DESCRIBE_METRICS:
+            med, lo, hi = rec[f"{m}_median"], rec[f"{m}_q25"], rec[f"{m}_q75"]
+            cells.append("–" if _missing(med) else f"{num(med)} [{num(lo)}, {num(hi)}]")
+        rows.append(tuple(cells))
+    return Table(tuple(header), tuple(rows), "median [25 %, 75 %] over the ok runs")
+
+
+def _nees(section: Section) -> Table:
+    header = ("planner", "n", "mean NEES", f"{NEES_LEVEL:.0%} band of χ²(3n)/n", "in band")
+    rows = tuple(
+        (str(r["planner"]), num(r["n"]), num(r["nees_mean"]),
+         "–" if _missing(r["band_low"]) else f"[{num(r['band_low'])}, {num(r['band_high'])}]",
+         num(r["within"]))
+        for r in section.nees.to_dict("records")
+    )
+    return Table(header, rows)
+
+
+def verdict(row: Mapping[Any, Any], alpha: float = ALPHA) -> str:
+    """Which planner the Holm-adjusted rank-sum test favours at ``alpha``, or "–"."""
+    p, c = row.get("ranksum_p_holm"), row.get("cles")
+    if p is None or c is None or _missing(p) or _missing(c):
+        return "–"
+    if float(p) >= alpha or float(c) == 0.5:
+        return "–"
+    a_smaller = float(c) > 0.5
+    lower_better = LOWER_IS_BETTER.get(str(row["metric"]), True)
+    return f"{row['a'] if a_smaller == lower_better else row['b']} better"
+
+
+def _comparisons(frame: pd.DataFrame) -> Table:
+    header = ("metric", "a", "b", "n_a", "n_b", "median a", "median b",
+              f"median a − b [{CI_LEVEL:.0%} CI]", "rank-sum z", "p", "p Holm",
+              "CLES P(a<b)", "rank-biserial", "pairs", "signed-rank W", "p", "p Holm",
+              f"Holm p < {ALPHA}")
+    rows = []
+    for r in frame.to_dict("records"):
+        ci = "" if _missing(r["ci_low"]) else f" [{num(r['ci_low'])}, {num(r['ci_high'])}]"
+        rows.append((str(r["metric"]), str(r["a"]), str(r["b"]), num(r["n_a"]), num(r["n_b"]),
+                     num(r["median_a"]), num(r["median_b"]), num(r["median_diff"]) + ci,
+                     num(r["ranksum_z"], 3), pval(r["ranksum_p"]), pval(r["ranksum_p_holm"]),
+                     num(r["cles"], 3), num(r["rank_biserial"], 3), num(r["n_pairs"]),
+                     num(r["signedrank_stat"]), pval(r["signedrank_p"]),
+                     pval(r["signedrank_p_holm"]), verdict(r)))
+    return Table(header, tuple(rows))
+
+
+def _frame_table(frame: pd.DataFrame, caption: str = "") -> Table:
+    rows = tuple(tuple(num(v) for v in rec) for rec in frame.itertuples(index=False))
+    return Table(tuple(str(c) for c in frame.columns), rows, caption)
+
+
+def _grid_overview(data: ReportData, metric: str) -> Table:
+    """Per grid point: the swept values, each planner's median (n), each pair's Holm p."""
+    pairs = [(a, b) for i, a in enumerate(data.planners) for b in data.planners[i + 1:]]
+    header = ("point", *data.grid_params, *(f"{p} median (n)" for p in data.planners),
+              *(f"{a} − {b} (p Holm)" for a, b in pairs))
+    rows = []
+    for section in data.sections:
+        desc = section.describe.set_index("planner")
+        comp = section.comparisons[section.comparisons["metric"] == metric]
+        cells = [str(section.point), *(num(section.values.get(g)) for g in data.grid_params)]
+        for p in data.planners:
+            cells.append(f"{num(desc.at[p, f'{metric}_median'])} ({num(desc.at[p, 'n'])})")
+        for a, b in pairs:
+            r = comp[(comp["a"] == a) & (comp["b"] == b)]
+            if r.empty:
+                cells.append("–")
+            else:
+                rec = r.iloc[0]
+                cells.append(f"{num(rec['median_diff'])} ({pval(rec['ranksum_p_holm'])})")
+        rows.append(tuple(cells))
+    return Table(header, tuple(rows), METRIC_LABELS[metric])
+
+
+# ---------------------------------------------------------------------------------------------
+# The document
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    """Dotted ``(key, value)`` rows of a nested mapping; lists of scalars joined by spaces,
+    other lists as compact JSON."""
+    rows: list[tuple[str, str]] = []
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            rows.extend(flatten(value, f"{name}."))
+        elif isinstance(value, list | tuple):
+            if all(not isinstance(v, Mapping | list | tuple) for v in value):
+                rows.append((name, " ".join(num(v) for v in value)))
+            else:
+                rows.append((name, json.dumps(jsonable(value), separators=(",", ":"))))
+        else:
+            rows.append((name, num(value)))
+    return rows
+
+
+def _provenance(data: ReportData) -> str:
+    """One sentence from the manifest: version, commit, times, status (what is present)."""
+    m = data.manifest
+    found = m.get("git")
+    git: Mapping[str, Any] = found if isinstance(found, Mapping) else {}
+    parts = []
+    if m.get("sensectl_version"):
+        parts.append(f"sensectl {m['sensectl_version']}")
+    if git.get("commit"):
+        parts.append(f"commit {str(git['commit'])[:12]}" + (" (dirty)" if git.get("dirty")
+                                                             else ""))
+    if m.get("started"):
+        parts.append(f"run {m['started']} to {m.get('finished') or '(unfinished)'}")
+    if m.get("status"):
+        parts.append(f"status {m['status']}")
+    return ("Results: " + ", ".join(parts) + ".") if parts else ""
+
+
+def _conventions() -> list[Block]:
+    return [
+        Heading("How to read the statistics", 2),
+        Paragraph(
+            "Only runs with status ok enter the statistics. Consistent covariance: the "
+            "optimal-gain covariance that models the true actuation noise along the executed "
+            "path (the Table I / Fig. 2 metric); actual covariance: the error covariance of the "
+            "filter actually used (its own gains, the true noise); filter: the filter's own P "
+            "(OG's ignores the actuation noise, as in the paper)."),
+        Paragraph(
+            "Rank-sum: the two-sided Wilcoxon rank-sum (Mann-Whitney U) test of the ok runs of "
+            "a against those of b, the test the paper reports; z is scipy's rank-sum statistic "
+            "of a (positive when a tends to be larger), p comes from scipy.stats.mannwhitneyu "
+            "with method auto (exact for a group of at most 8 without ties). Signed-rank: the "
+            "two-sided Wilcoxon signed-rank test on the seeds both planners finished ok (the "
+            "same seed gives both the same initial random path and the same noise streams), "
+            "zero differences dropped."),
+        Paragraph(
+            "Holm's step-down correction is applied to each test kind over the whole family: "
+            "every (metric, a, b, point) row of stats.csv at once. "
+            "CLES = P(a < b) + ½ P(a = b) over all pairs of runs; rank-biserial = 2 CLES − 1 = "
+            "P(a < b) − P(a > b): both are positive when a tends to be smaller (better for the "
+            "covariance metrics, worse for λmin(P⁻¹)). "
+            f"The {CI_LEVEL:.0%} interval of the median difference is a percentile bootstrap "
+            f"({BOOTSTRAP_RESAMPLES} independent resamples of each group, fixed seed). Groups "
+            f"smaller than {MIN_GROUP} give no test, effect size or interval (–)."),
+        Paragraph(
+            f"NEES: the normalised estimation error squared at t_f against the filter's own P; "
+            f"for a consistent filter n · mean NEES follows χ²({STATE_DIM}n), so the mean "
+            f"should lie in the {NEES_LEVEL:.0%} band of χ²({STATE_DIM}n)/n around "
+            f"{STATE_DIM}."),
+    ]
+
+
+def min_p_ranksum(n_a: int, n_b: int) -> float:
+    """Smallest two-sided p of the exact rank-sum test with groups of n_a and n_b: 2 / C(n, n_a)."""
+    return min(1.0, 2.0 / math.comb(n_a + n_b, n_a))
+
+
+def min_p_signedrank(n_pairs: int) -> float:
+    """Smallest two-sided p of the exact signed-rank test with n_pairs pairs: 2 / 2^n."""
+    return min(1.0, 2.0 / 2.0**n_pairs)
+
+
+def _min_p_note(section: Section) -> Paragraph | None:
+    """Say when some comparison cannot reach p < ALPHA at all, whatever the data (exact tests)."""
+    notes = []
+    for r in section.comparisons.to_dict("records"):
+        if r["n_a"] >= MIN_GROUP and r["n_b"] >= MIN_GROUP:
+            p = min_p_ranksum(int(r["n_a"]), int(r["n_b"]))
+            if p >= ALPHA:
+                notes.append(f"rank-sum {r['a']}–{r['b']} (n = {r['n_a']}, {r['n_b']}): "
+                             f"p ≥ {p:.3g}")
+        if r["n_pairs"] >= MIN_GROUP:
+            p = min_p_signedrank(int(r["n_pairs"]))
+            if p >= ALPHA:
+                notes.append(f"signed-rank {r['a']}–{r['b']} ({r['n_pairs']} pairs): "
+                             f"p ≥ {p:.3g}")
+    if not notes:
+        return None
+    unique = list(dict.fromkeys(notes))
+    return Paragraph(
+        "Too few runs for some tests to reach p < " + f"{ALPHA} whatever the data: "
+        + "; ".join(unique) + f". A p-value ≥ {ALPHA} there says the sample is too small, not "
+        "that the planners are alike; Holm's correction raises the bar further.")
+
+
+def _section_blocks(section: Section, level: int) -> list[Block]:
+    blocks: list[Block] = [Heading(_section_title(section), level)]
+    n_ok = int(section.describe["n"].sum())
+    if n_ok == 0:
+        blocks.append(Paragraph("No ok run here: nothing to tabulate."))
+    sel = section.table1.get("selection")
+    selection = "; ".join(f"{p}: {s}" for p, s in zip(section.table1["planner"], sel,
+                                                          strict=True)) if sel is not None else ""
+    blocks.append(Heading("Table I: the state at t_f and the eigenvalues of P⁻¹(t_f)", level + 1))
+    note = ("Each planner's row is one run: " + selection + ". Errors e = q̂ − q (angle "
+            "wrapped), in thousandths as in the paper.") if selection else ""
+    if section.table1_like:
+        note += (" The scenario matches the paper's Table I set-up, so the paper's values stand "
+                 "beside ours (its λ columns most plausibly score the consistent covariance; its "
+                 "e(t_f) disagrees with its own q − q̂).")
+    blocks.append(Paragraph(note.strip()))
+    blocks.append(_table1(section))
+    blocks.append(Heading("Medians and interquartile ranges", level + 1))
+    blocks.append(_describe(section))
+    blocks.append(Heading("NEES consistency", level + 1))
+    blocks.append(_nees(section))
+    blocks.append(Heading("Planner comparisons", level + 1))
+    note_p = _min_p_note(section)
+    if note_p is not None:
+        blocks.append(note_p)
+    blocks.append(_comparisons(section.comparisons))
+    if section.figures:
+        blocks.append(Heading("Figures", level + 1))
+        blocks.extend(Image(f.path, f.caption) for f in section.figures)
+    return blocks
+
+
+def document(data: ReportData) -> list[Block]:
+    """The report's blocks, in reading order."""
+    blocks: list[Block] = [Heading(f"sensectl report: {data.name}", 1)]
+    blocks.append(Paragraph(f"Results folder: {data.root}. Planners: {', '.join(data.planners)}."
+                            + (f" Swept parameters: {', '.join(data.grid_params)}."
+                               if data.grid_params else "")))
+    blocks.append(Paragraph(_provenance(data)))
+    blocks.append(Heading("Runs", 2))
+    blocks.append(_frame_table(data.counts, "runs per status"))
+    if data.not_ok.empty:
+        blocks.append(Paragraph("Every run ended ok."))
+    else:
+        blocks.append(Paragraph(f"{len(data.not_ok)} run(s) did not end ok and are left out of "
+                                "every statistic:"))
+        blocks.append(_frame_table(data.not_ok))
+    blocks.extend(_conventions())
+    if data.has_grid:
+        blocks.append(Heading("Parameter grid", 2))
+        blocks.append(Paragraph(
+            "The paper conjectures that OG degrades as the actuation noise grows. Per grid "
+            "point: each planner's median, and per pair the median difference with its "
+            "Holm-adjusted rank-sum p in brackets."))
+        blocks.extend(_grid_overview(data, m) for m in HEADLINE_METRICS)
+        blocks.extend(Image(f.path, f.caption) for f in data.trends)
+    for section in data.sections:
+        blocks.extend(_section_blocks(section, 2))
+    manifest = {k: v for k, v in data.manifest.items() if k != "scenario"}
+    if manifest:
+        blocks.append(Heading("Provenance (manifest.json)", 2))
+        blocks.append(Table(("entry", "value"), tuple(flatten(manifest))))
+    scenario = data.manifest.get("scenario")
+    if isinstance(scenario, Mapping) and scenario:
+        blocks.append(Heading("Scenario (resolved)", 2))
+        blocks.append(Table(("parameter", "value"), tuple(flatten(scenario))))
+    return blocks
+
+
+# ---------------------------------------------------------------------------------------------
+# Markdown
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def to_markdown(blocks: Iterable[Block]) -> str:
+    """GitHub-flavoured Markdown; images link to their files (relative paths)."""
+    out: list[str] = []
+    for b in blocks:
+        if isinstance(b, Heading):
+            out.append(f"{'#' * b.level} {b.text}")
+        elif isinstance(b, Paragraph):
+            if b.text:
+                out.append(b.text)
+        elif isinstance(b, Table):
+            lines = ["| " + " | ".join(_md_cell(h) for h in b.header) + " |",
+                     "|" + "|".join("---" for _ in b.header) + "|"]
+            lines.extend("| " + " | ".join(_md_cell(c) for c in row) + " |" for row in b.rows)
+            if b.caption:
+                lines.append("")
+                lines.append(f"*{b.caption}*")
+            out.append("\n".join(lines))
+        else:
+            out.append(f"![{Path(b.path).stem}]({b.path})\n\n*{b.caption}*")
+    return "\n\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# HTML
+
+_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 2em auto;
+       max-width: 1200px; padding: 0 1em; color: #222; line-height: 1.45; }
+h1 { border-bottom: 2px solid #444; } h2 { border-bottom: 1px solid #bbb; margin-top: 2em; }
+table { border-collapse: collapse; margin: 0.8em 0; font-size: 0.85em; display: block;
+        overflow-x: auto; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: right; white-space: nowrap; }
+th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
+tr:nth-child(even) td { background: #fafafa; }
+caption { caption-side: bottom; font-style: italic; text-align: left; padding-top: 0.3em; }
+figure { margin: 1.2em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+figcaption { font-style: italic; font-size: 0.9em; }
+"""
+
+
+def to_html(blocks: Iterable[Block], title: str, report_dir: Path) -> str:
+    """A self-contained HTML page: inline CSS, images read from ``report_dir`` as base64 PNG."""
+    esc = html.escape
+    body: list[str] = []
+    for b in blocks:
+        if isinstance(b, Heading):
+            body.append(f"<h{b.level}>{esc(b.text)}</h{b.level}>")
+        elif isinstance(b, Paragraph):
+            if b.text:
+                body.append(f"<p>{esc(b.text)}</p>")
+        elif isinstance(b, Table):
+            head = "".join(f"<th>{esc(h)}</th>" for h in b.header)
+            rows = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>"
+                           for row in b.rows)
+            caption = f"<caption>{esc(b.caption)}</caption>" if b.caption else ""
+            body.append(f"<table>{caption}<thead><tr>{head}</tr></thead>"
+                        f"<tbody>{rows}</tbody></table>")
+        else:
+            data = base64.b64encode((report_dir / b.path).read_bytes()).decode("ascii")
+            body.append(f'<figure><img alt="{esc(b.caption)}" src="data:image/png;base64,{data}">'
+                        f"<figcaption>{esc(b.caption)}</figcaption></figure>")
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>{esc(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+            + "\n".join(body) + "\n</body>\n</html>\n")
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy scalars as Python ones, non-finite floats and NA as ``None``."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, pd.DataFrame):
+        return [jsonable(r) for r in value.to_dict("records")]
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, np.generic):
+        value = value.item()
+    if _missing(value):
+        return None
+    return value
+
+
+def _section_json(section: Section) -> dict[str, Any]:
+    paper = ({p: PAPER_TABLE1[p] for p in section.table1["planner"] if p in PAPER_TABLE1}
+             if section.table1_like else None)
+    return {
+        "point": section.point,
+        "values": section.values,
+        "table1_like": section.table1_like,
+        "table1": section.table1,
+        "paper_table1": paper,
+        "describe": section.describe,
+        "nees": section.nees,
+        "comparisons": section.comparisons,
+        "figures": [f.path for f in section.figures],
+    }
+
+
+def to_json(data: ReportData, paths: Mapping[str, Path] | None = None) -> dict[str, Any]:
+    """Every number of the report as JSON-able data (no NaN: ``None``)."""
+    out: dict[str, Any] = {
+        "name": data.name,
+        "results_dir": data.root,
+        "planners": list(data.planners),
+        "metrics": list(HEADLINE_METRICS),
+        "grid_params": list(data.grid_params),
+        "counts": data.counts,
+        "not_ok": data.not_ok,
+        "sections": [_section_json(s) for s in data.sections],
+        "trend_figures": [f.path for f in data.trends],
+        "conventions": {
+            "cles": "P(a < b) + 0.5 P(a = b)",
+            "rank_biserial": "2 cles - 1 = P(a < b) - P(a > b)",
+            "ranksum_z": "scipy.stats.ranksums statistic of a: positive when a tends larger",
+            "ranksum_p": "scipy.stats.mannwhitneyu two-sided, method auto",
+            "signedrank": "scipy.stats.wilcoxon two-sided on seeds both planners have ok",
+            "holm_family": "each test kind over every (metric, a, b, point) row",
+            "bootstrap": f"percentile, {BOOTSTRAP_RESAMPLES} resamples, SeedSequence(0)",
+            "ci_level": CI_LEVEL,
+            "nees_level": NEES_LEVEL,
+            "alpha": ALPHA,
+        },
+        "manifest": data.manifest,
+    }
+    if paths is not None:
+        out["files"] = dict(paths)
+    return dict(jsonable(out))
+

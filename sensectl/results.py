@@ -1,0 +1,312 @@
+"""The results contract on disk: run folders, atomic writes, and a loader for notebooks.
+
+Layout (see README, "Results")::
+
+    DIR/manifest.json
+    DIR/summary.parquet
+    DIR/runs[/<point>]/<planner>/seed-<k>/{summary.json, timeseries.parquet, plan.parquet,
+                                          recording.mcap, recording.rrd}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import socket
+import subprocess
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+SCHEMA_VERSION = 1
+MANIFEST = "manifest.json"
+SUMMARY = "summary.parquet"
+RUN_SUMMARY = "summary.json"
+TIMESERIES = "timeseries.parquet"
+PLAN = "plan.parquet"
+LOCK = ".lock"
+RUNS = "runs"
+REPORT = "report"
+
+#: Packages whose versions the manifest records (the numbers depend on them).
+RECORDED_PACKAGES = ("numpy", "scipy", "numba", "pandas", "pyarrow", "pydantic")
+#: Columns ``summary.parquet`` is sorted by (``point`` only when a grid exists).
+SORT_COLUMNS = ("point", "planner", "seed")
+
+
+def run_dir(root: Path, planner: str, seed: int, point: str | None = None) -> Path:
+    """Folder of one run: ``root/runs[/point]/planner/seed-k``."""
+    base = root / "runs"
+    if point is not None:
+        base = base / point
+    return base / planner / f"seed-{seed}"
+
+
+def _file_mode() -> int:
+    """Permissions of a file created the ordinary way (0o666 minus the umask).
+
+    ``mkstemp`` creates 0o600 files; results are meant to be read by other tools and users.
+    """
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.fchmod(fd, _file_mode())
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "item"):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _nan_to_none(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_nan_to_none(v) for v in value]
+    return value
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as JSON (non-finite floats become ``null``) atomically."""
+    text = json.dumps(_nan_to_none(obj), indent=2, sort_keys=False, default=_json_default)
+    atomic_write_bytes(path, (text + "\n").encode())
+
+
+def atomic_write_parquet(path: Path, frame: pd.DataFrame) -> None:
+    """Write a DataFrame to Parquet atomically (temporary file + rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        frame.to_parquet(tmp, index=False)
+        os.chmod(tmp, _file_mode())
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def read_run_summary(path: Path) -> dict[str, Any]:
+    """Read a ``summary.json``; ``null`` numbers come back as NaN."""
+    row: dict[str, Any] = json.loads(path.read_text())
+    return {k: (math.nan if v is None else v) for k, v in row.items()}
+
+
+def iter_run_summaries(root: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
+    """Every finished run below ``root/runs`` (a ``summary.json`` exists), in sorted order."""
+    for path in sorted((root / "runs").rglob(RUN_SUMMARY)):
+        yield path.parent, read_run_summary(path)
+
+
+@dataclass(frozen=True)
+class Results:
+    """A results folder, loaded: the manifest, the summary table, per-run tables on demand."""
+
+    root: Path
+    manifest: dict[str, Any]
+    summary: pd.DataFrame
+
+    def run_path(self, planner: str, seed: int, point: str | None = None) -> Path:
+        return run_dir(self.root, planner, seed, point)
+
+    def timeseries(self, planner: str, seed: int, point: str | None = None) -> pd.DataFrame:
+        return pd.read_parquet(self.run_path(planner, seed, point) / TIMESERIES)
+
+    def plan(self, planner: str, seed: int, point: str | None = None) -> pd.DataFrame:
+        return pd.read_parquet(self.run_path(planner, seed, point) / PLAN)
+
+
+def load(root: str | Path) -> Results:
+    """Load a results folder written by ``sensectl run`` or ``sensectl sweep``.
+
+    ``summary.parquet`` is used when present; otherwise the table is rebuilt from the runs'
+    ``summary.json`` files (e.g. for a sweep that is still running).
+    """
+    root = Path(root)
+    manifest = read_manifest(root) or {}
+    summary_path = root / SUMMARY
+    if summary_path.exists():
+        summary = pd.read_parquet(summary_path)
+    else:
+        summary = pd.DataFrame([row for _, row in iter_run_summaries(root)])
+    return Results(root=root, manifest=manifest, summary=summary)
+
+
+# --- manifest ---------------------------------------------------------------------------------
+
+
+def utc_now() -> str:
+    """The current time, ISO 8601 in UTC with an explicit offset (manifest timestamps)."""
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def git_info(path: Path | None = None) -> dict[str, Any]:
+    """Commit and dirty flag of the git checkout holding ``path`` (default: this package).
+
+    Returns ``{"commit": None, "dirty": None}`` when git is absent, the package is not in a
+    checkout, or the checkout has no commit yet.
+    """
+    where = path if path is not None else Path(__file__).resolve().parent.parent
+    unknown: dict[str, Any] = {"commit": None, "dirty": None}
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(where), "rev-parse", "HEAD"],
+            capture_output=True, text=True, timeout=10, check=False,
+        )
+        if head.returncode != 0:
+            return unknown
+        status = subprocess.run(
+            ["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True, text=True, timeout=10, check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return unknown
+    dirty = bool(status.stdout.strip()) if status.returncode == 0 else None
+    return {"commit": head.stdout.strip(), "dirty": dirty}
+
+
+def package_versions(names: Sequence[str] = RECORDED_PACKAGES) -> dict[str, str | None]:
+    """Installed versions of ``names`` (``None`` for a package that is not installed)."""
+    versions: dict[str, str | None] = {}
+    for name in names:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def host_info() -> dict[str, Any]:
+    """Where the results were computed: host name, platform, Python, CPU count."""
+    return {
+        "hostname": socket.gethostname(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def read_manifest(root: Path) -> dict[str, Any] | None:
+    """The folder's ``manifest.json``, or ``None`` when there is none (or it is unreadable)."""
+    path = Path(root) / MANIFEST
+    try:
+        manifest: dict[str, Any] = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return manifest if isinstance(manifest, dict) else None
+
+
+def build_manifest(
+    *,
+    digest: str,
+    layout: str,
+    scenario: dict[str, Any],
+    command: Sequence[str],
+    invocation: dict[str, Any],
+    started: str,
+    previous: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """A fresh manifest for one invocation (``finished`` stays ``None`` until it ends).
+
+    Parameters
+    ----------
+    digest : the scenario digest the folder holds (resume / refusal key).
+    layout : ``"grid"`` (``runs/<point>/...``) or ``"flat"`` (``runs/<planner>/...``).
+    scenario : the resolved scenario (JSON-able).
+    command : the command line.
+    invocation : the options of this invocation (planners, seeds, executor, jobs, ...).
+    started : ISO timestamp of the start.
+    previous : the manifest found in the folder (same digest): its invocations are kept in
+        ``history`` and its ``created`` time is carried over.
+    """
+    from sensectl import __version__
+
+    history: list[dict[str, Any]] = []
+    created = started
+    if previous is not None:
+        history = list(previous.get("history", []))
+        history.append({k: previous.get(k) for k in ("command", "started", "finished", "status")})
+        created = previous.get("created", previous.get("started", started))
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "sensectl_version": __version__,
+        "digest": digest,
+        "layout": layout,
+        "status": "running",
+        "created": created,
+        "started": started,
+        "finished": None,
+        "command": list(command),
+        "invocation": invocation,
+        "host": host_info(),
+        "git": git_info(),
+        "packages": package_versions(),
+        "scenario": scenario,
+        "history": history,
+    }
+
+
+def write_manifest(root: Path, manifest: dict[str, Any]) -> None:
+    """Write ``DIR/manifest.json`` atomically."""
+    atomic_write_json(Path(root) / MANIFEST, manifest)
+
+
+# --- summary table ----------------------------------------------------------------------------
+
+
+def summary_frame(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
+    """Rows of ``summary.json`` files as one table sorted by (point,) planner, seed."""
+    frame = pd.DataFrame(list(rows))
+    if frame.empty:
+        return frame
+    keys = [c for c in SORT_COLUMNS if c in frame.columns]
+    return frame.sort_values(keys, kind="mergesort").reset_index(drop=True)
+
+
+def rebuild_summary(root: Path) -> pd.DataFrame:
+    """Rebuild ``DIR/summary.parquet`` from every run's ``summary.json`` (atomically).
+
+    Only the small summary rows are read, never the per-run tables, so this is cheap for any
+    number of runs. Returns the table written (an empty table writes no file).
+    """
+    root = Path(root)
+    frame = summary_frame([row for _, row in iter_run_summaries(root)])
+    if frame.empty:
+        (root / SUMMARY).unlink(missing_ok=True)
+        return frame
+    atomic_write_parquet(root / SUMMARY, frame)
+    return frame

@@ -1,0 +1,93 @@
+"""What one closed-loop run returns: tidy columns, no files (the results contract's rows).
+
+``sensectl.simulate.run`` produces a :class:`RunResult`; the orchestration layer writes it
+(``summary.json``, ``timeseries.parquet``, ``plan.parquet``) and the recorders draw it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: Columns of one summary row (``summary.json`` / ``summary.parquet``), in order.
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "planner", "seed", "status", "reason", "t_final", "energy",
+    "x", "y", "theta", "x_hat", "y_hat", "theta_hat", "err_x", "err_y", "err_theta",
+    "info_lambda_min", "info_lambda_max", "cov_lambda_max", "cov_trace",
+    "filter_info_lambda_min", "filter_info_lambda_max", "filter_cov_lambda_max", "filter_cov_trace",
+    "actual_cov_lambda_max", "actual_cov_trace", "nees",
+    "coherency_rms", "coherency_max", "min_speed_ratio",
+    "iterations", "wall_s", "ms_per_iteration",
+)
+
+#: Columns of ``timeseries.parquet`` before the per-marker ``z_1 .. z_m``.
+TIMESERIES_BASE: tuple[str, ...] = (
+    "t", "s", "x", "y", "theta", "x_hat", "y_hat", "theta_hat",
+    "P_xx", "P_xy", "P_xtheta", "P_yy", "P_ytheta", "P_thetatheta",
+    "info_lambda_min", "info_lambda_max", "filter_info_lambda_min", "filter_info_lambda_max",
+    "actual_cov_lambda_max", "coherency_pos", "coherency_theta",
+)
+#: Columns after ``z_1 .. z_m``.
+TIMESERIES_TAIL: tuple[str, ...] = ("omega_R", "omega_L", "energy")
+
+#: Columns of ``plan.parquet`` besides ``ctrl_x_1 .. ctrl_x_N, ctrl_y_1 .. ctrl_y_N``.
+PLAN_HEAD: tuple[str, ...] = ("t", "s")
+PLAN_TAIL: tuple[str, ...] = (
+    "x_hat", "y_hat", "theta_hat",
+    "P_xx", "P_xy", "P_xtheta", "P_yy", "P_ytheta", "P_thetatheta",
+    "pred_lambda_min", "pred_lambda_max", "cost", "energy_left",
+)
+
+#: Columns that measure time: excluded from "identical results" comparisons.
+TIMING_COLUMNS: tuple[str, ...] = ("wall_s", "ms_per_iteration")
+
+
+def timeseries_columns(n_markers: int) -> tuple[str, ...]:
+    return TIMESERIES_BASE + tuple(f"z_{i + 1}" for i in range(n_markers)) + TIMESERIES_TAIL
+
+
+def plan_columns(n_ctrl: int) -> tuple[str, ...]:
+    ctrl = tuple(f"ctrl_x_{j + 1}" for j in range(n_ctrl)) + tuple(
+        f"ctrl_y_{j + 1}" for j in range(n_ctrl)
+    )
+    return PLAN_HEAD + ctrl + PLAN_TAIL
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One (planner, seed) run.
+
+    Attributes
+    ----------
+    summary : dict
+        One row, keys :data:`SUMMARY_COLUMNS` (floats in SI units, NaN where undefined).
+    timeseries : dict[str, ndarray]
+        One entry per simulation step (row 0 is t0), keys :func:`timeseries_columns`.
+    plan : dict[str, ndarray]
+        One entry per planner update (pre-planning iterations included, at t = 0), keys
+        :func:`plan_columns`.
+    markers : ndarray, shape (m, 2)
+    knots : ndarray, shape (N + degree + 1,)
+        Clamped knot vector of the path on s in [0, 1].
+    degree : int
+    initial_ctrl : ndarray, shape (N, 2)
+        Control points of the initial guess (before pre-planning).
+    preplanned_ctrl : ndarray, shape (N, 2)
+        Control points when the robot starts moving.
+    final_ctrl : ndarray, shape (N, 2)
+        Control points at the end of the run.
+    energy_budget : float
+    """
+
+    summary: dict[str, Any]
+    timeseries: dict[str, np.ndarray]
+    plan: dict[str, np.ndarray]
+    markers: np.ndarray
+    knots: np.ndarray
+    degree: int
+    initial_ctrl: np.ndarray
+    preplanned_ctrl: np.ndarray
+    final_ctrl: np.ndarray
+    energy_budget: float

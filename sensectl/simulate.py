@@ -1,0 +1,316 @@
+"""One closed-loop run: the true robot, the EKF, and the planner reshaping the path online.
+
+Per simulation step of length dt (the last one shortened so that the path ends exactly at s = 1):
+
+1. the commanded wheel speeds u come from the current spline at s (flatness, constant speed v);
+2. the true robot moves with u + w, w ~ N(0, V/dt) held over the step (an exact arc);
+3. the EKF predicts with u (the OG planner's filter with V = 0 unless configured otherwise);
+4. the markers measure squared distances with noise N(0, R/dt); the EKF updates;
+5. s advances by the timing law ds/dt = v / |gamma'(s)| (midpoint rule);
+6. every planner period the control points move one step of the task law (``planners.law_step``).
+
+Before the robot moves, the planner iterates the law from q_hat(t0) (pre-planning). Besides the
+filter's own covariance, two covariances are propagated on the same linearisation: the
+*consistent* one (optimal gain, true V) and the *actual* one (the filter's gains, true V).
+
+Random streams derive from ``SeedSequence(entropy=config.seed, spawn_key=(seed, purpose))``:
+purpose 0 the initial random path, 1 the actuation noise, 2 the measurement noise. The planner
+never enters the key, so every planner of a seed sees the same path guess and the same noise.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.config import RunConfig
+from sensectl.core import bspline, ekf, information, unicycle
+from sensectl.core import markers as mk
+from sensectl.core.ekf import Belief
+from sensectl.initial_paths import random_path, straight_path
+from sensectl.planners import LawStep, PlanningProblem, law_step, make_planner
+from sensectl.runresult import (
+    SUMMARY_COLUMNS,
+    RunResult,
+    plan_columns,
+    timeseries_columns,
+)
+
+FloatArray = NDArray[np.float64]
+
+PURPOSE_PATH, PURPOSE_ACTUATION, PURPOSE_MEASUREMENT = 0, 1, 2
+
+
+class Diverged(Exception):
+    """A run left the domain where its numbers mean something (reason in the message)."""
+
+
+def streams(entropy: int, seed: int) -> tuple[np.random.Generator, ...]:
+    """The run's three generators: initial path, actuation noise, measurement noise."""
+    return tuple(
+        np.random.default_rng(np.random.SeedSequence(entropy=entropy, spawn_key=(seed, purpose)))
+        for purpose in (PURPOSE_PATH, PURPOSE_ACTUATION, PURPOSE_MEASUREMENT)
+    )
+
+
+def _information(P: FloatArray) -> FloatArray:
+    Y = np.linalg.solve(P, np.eye(P.shape[0]))
+    return np.asarray(0.5 * (Y + Y.T))
+
+
+def _eig_info(P: FloatArray) -> tuple[float, float]:
+    """(lambda_min, lambda_max) of P^{-1}."""
+    lam = np.linalg.eigvalsh(P)
+    return 1.0 / float(lam[-1]), 1.0 / float(lam[0])
+
+
+def _finite(*arrays: Any) -> bool:
+    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def _path_point(problem: PlanningProblem, ctrl: FloatArray, s: float) -> FloatArray:
+    """(gamma, gamma', gamma'') at s, shape (3, 2)."""
+    span, ders = bspline.basis_derivatives(problem.knots, problem.degree, s, 2)
+    local = ctrl[span - problem.degree : span + 1]
+    return np.asarray(ders @ local)
+
+
+def run(config: RunConfig, planner: str, seed: int) -> RunResult:
+    """Simulate one (planner, seed) run of the scenario described by ``config``.
+
+    Never raises for numerical trouble: a non-finite number or a singular path ends the run with
+    status ``diverged`` and a reason; the time cap with ``timeout``.
+    """
+    wall0 = time.perf_counter()
+    problem = PlanningProblem.from_config(config)
+    plan_obj = make_planner(planner)
+    cfg = config.planner
+    dt = config.simulation.dt
+    steps_per_update = max(1, int(round(cfg.period / dt)))
+    rng_path, rng_act, rng_meas = streams(config.seed, seed)
+
+    q_true = np.asarray(config.initial.state, dtype=float)
+    q_hat0 = np.asarray(config.initial.estimate, dtype=float)
+    P0 = np.diag(np.asarray(config.initial.covariance, dtype=float))
+    V_true = problem.V
+    V_filter = V_true if plan_obj.filter_models_actuation_noise(cfg) else np.zeros((2, 2))
+    R_chol = np.linalg.cholesky(problem.R)
+    V_chol = np.linalg.cholesky(V_true)
+    n_markers = problem.markers.shape[0]
+
+    # Every planner draws the seed's random path, so the streams stay aligned across planners.
+    ctrl_random = random_path(q_hat0, config.path, problem.knots, problem.T_inv, problem.M, rng_path)
+    if planner == "random" or config.path.initial == "random":
+        ctrl = ctrl_random
+    else:
+        ctrl = straight_path(q_hat0, config.path, problem.knots, problem.T_inv, problem.M)
+    initial_ctrl = ctrl.copy()
+
+    belief = Belief(q_hat0.copy(), P0.copy())
+    P_cons = P0.copy()
+    P_act = P0.copy()
+    ts_cols = timeseries_columns(n_markers)
+    plan_cols = plan_columns(problem.n_ctrl)
+    ts: dict[str, list[float]] = {c: [] for c in ts_cols}
+    plan: dict[str, list[float]] = {c: [] for c in plan_cols}
+    planner_time = 0.0
+    iterations = 0
+    t = 0.0
+    s = 0.0
+    energy_spent = 0.0
+    status, reason = "ok", ""
+    last_u = np.zeros(2)
+    last_z = np.full(n_markers, math.nan)
+    last_coh = np.zeros(3)
+    min_speed = math.inf
+
+    def record_plan(step: LawStep, ctrl_before: FloatArray) -> None:
+        for j in range(problem.n_ctrl):
+            plan[f"ctrl_x_{j + 1}"].append(float(ctrl_before[j, 0]))
+            plan[f"ctrl_y_{j + 1}"].append(float(ctrl_before[j, 1]))
+        plan["t"].append(t)
+        plan["s"].append(s)
+        for name, value in zip(("x_hat", "y_hat", "theta_hat"), belief.mean, strict=True):
+            plan[name].append(float(value))
+        P = belief.cov
+        for name, (a, b) in _COV_ENTRIES.items():
+            plan[name].append(float(P[a, b]))
+        if step.objective is None:
+            lmin = lmax = cost = math.nan
+        else:
+            lam = np.linalg.eigvalsh(step.objective.matrix)
+            lmin, lmax, cost = float(lam[0]), float(lam[-1]), step.objective.value
+        plan["pred_lambda_min"].append(lmin)
+        plan["pred_lambda_max"].append(lmax)
+        plan["cost"].append(cost)
+        plan["energy_left"].append(problem.energy_budget - energy_spent)
+
+    def planner_update() -> None:
+        nonlocal ctrl, planner_time, iterations, last_coh
+        tic = time.perf_counter()
+        step = law_step(problem, plan_obj, ctrl, s, belief.mean, _information(belief.cov), energy_spent)
+        planner_time += time.perf_counter() - tic
+        iterations += 1
+        if not _finite(step.ctrl):
+            raise Diverged("non-finite control points")
+        record_plan(step, ctrl)
+        last_coh = step.coherency_error
+        ctrl = step.ctrl
+
+    def record_step() -> None:
+        values: dict[str, float] = {
+            "t": t, "s": s,
+            "x": q_true[0], "y": q_true[1], "theta": q_true[2],
+            "x_hat": belief.mean[0], "y_hat": belief.mean[1], "theta_hat": belief.mean[2],
+        }
+        for name, (a, b) in _COV_ENTRIES.items():
+            values[name] = belief.cov[a, b]
+        values["info_lambda_min"], values["info_lambda_max"] = _eig_info(P_cons)
+        values["filter_info_lambda_min"], values["filter_info_lambda_max"] = _eig_info(belief.cov)
+        values["actual_cov_lambda_max"] = float(np.linalg.eigvalsh(P_act)[-1])
+        values["coherency_pos"] = float(np.hypot(last_coh[0], last_coh[1]))
+        values["coherency_theta"] = float(last_coh[2])
+        for i in range(n_markers):
+            values[f"z_{i + 1}"] = float(last_z[i])
+        values["omega_R"], values["omega_L"] = float(last_u[0]), float(last_u[1])
+        values["energy"] = energy_spent
+        for c in ts_cols:
+            ts[c].append(float(values[c]))
+
+    try:
+        for _ in range(cfg.preplan_iterations):
+            planner_update()
+        preplanned_ctrl = ctrl.copy()
+        record_step()
+        k = 0
+        while s < 1.0:
+            if t >= config.simulation.time_cap - 1e-12:
+                status, reason = "timeout", f"time cap {config.simulation.time_cap:g} s reached at s = {s:.4f}"
+                break
+            pt = _path_point(problem, ctrl, s)
+            speed_s = float(np.hypot(*pt[1]))
+            min_speed = min(min_speed, speed_s)
+            if not speed_s > 1e-9:
+                raise Diverged(f"singular path: |gamma'(s)| = {speed_s:.3g} at s = {s:.4f}")
+            u = unicycle.flat_inputs(pt[1], pt[2], config.robot.speed, problem.T)
+            # timing law, midpoint rule; the last step is shortened to end at s = 1
+            s_mid = min(1.0, s + 0.5 * dt * config.robot.speed / speed_s)
+            speed_mid = float(np.hypot(*_path_point(problem, ctrl, s_mid)[1]))
+            ds = dt * config.robot.speed / speed_mid
+            h = dt
+            if s + ds >= 1.0:
+                h = (1.0 - s) * speed_mid / config.robot.speed
+                ds = 1.0 - s
+            w = V_chol @ rng_act.standard_normal(2) / math.sqrt(h)
+            nu = R_chol @ rng_meas.standard_normal(n_markers) / math.sqrt(h)
+            R_step = problem.R / h
+            q_true, _ = unicycle.step(q_true, u + w, h, problem.T)
+            q_true[2] = float(unicycle.wrap_angle(q_true[2]))
+            Q_true = ekf.process_noise(belief.mean, problem.T, V_true, h)
+            belief, F, _ = ekf.predict(belief, u, h, problem.T, V_filter)
+            P_cons = ekf.covariance_predict(P_cons, F, Q_true)
+            P_act = ekf.covariance_predict(P_act, F, Q_true)
+            z = mk.measure(q_true, problem.markers) + nu
+            belief, H, K = ekf.update(belief, z, problem.markers, R_step)
+            P_cons = ekf.joseph_update(P_cons, H, R_step, ekf.kalman_gain(P_cons, H, R_step))
+            P_act = ekf.joseph_update(P_act, H, R_step, K)
+            energy_spent += float(np.sqrt(u @ problem.M @ u)) * h
+            s = min(1.0, s + ds)
+            t += h
+            k += 1
+            last_u, last_z = u, z
+            if not _finite(q_true, belief.mean, belief.cov, P_cons, P_act):
+                raise Diverged(f"non-finite state or covariance at t = {t:.3f} s")
+            if s < 1.0 and k % steps_per_update == 0:
+                planner_update()
+            else:
+                q_gamma, _ = information.coherency(ctrl, problem.knots, problem.degree, s)
+                last_coh = q_gamma - belief.mean
+                last_coh[2] = float(unicycle.wrap_angle(last_coh[2]))
+            record_step()
+    except Diverged as exc:
+        status, reason = "diverged", str(exc)
+        preplanned_ctrl = locals().get("preplanned_ctrl", initial_ctrl)
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError, ZeroDivisionError) as exc:
+        status, reason = "diverged", f"{type(exc).__name__}: {exc}"
+        preplanned_ctrl = locals().get("preplanned_ctrl", initial_ctrl)
+
+    wall = time.perf_counter() - wall0
+    summary = _summary(
+        planner, seed, status, reason, t, energy_spent, q_true, belief, P_cons, P_act,
+        ts, min_speed / cfg.delta_min, iterations, wall, planner_time,
+    )
+    return RunResult(
+        summary=summary,
+        timeseries={c: np.asarray(v, dtype=float) for c, v in ts.items()},
+        plan={c: np.asarray(v, dtype=float) for c, v in plan.items()},
+        markers=problem.markers.copy(),
+        knots=problem.knots.copy(),
+        degree=problem.degree,
+        initial_ctrl=initial_ctrl,
+        preplanned_ctrl=preplanned_ctrl,
+        final_ctrl=ctrl.copy(),
+        energy_budget=problem.energy_budget,
+    )
+
+
+def _summary(
+    planner: str,
+    seed: int,
+    status: str,
+    reason: str,
+    t: float,
+    energy_spent: float,
+    q_true: FloatArray,
+    belief: Belief,
+    P_cons: FloatArray,
+    P_act: FloatArray,
+    ts: dict[str, list[float]],
+    min_speed_ratio: float,
+    iterations: int,
+    wall: float,
+    planner_time: float,
+) -> dict[str, Any]:
+    nan = math.nan
+    row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, nan)
+    row.update(planner=planner, seed=int(seed), status=status, reason=reason,
+               t_final=t, energy=energy_spent, iterations=int(iterations), wall_s=wall,
+               ms_per_iteration=1e3 * planner_time / iterations if iterations else nan,
+               min_speed_ratio=min_speed_ratio if math.isfinite(min_speed_ratio) else nan)
+    err = belief.mean - q_true
+    err[2] = float(unicycle.wrap_angle(err[2]))
+    row.update(x=q_true[0], y=q_true[1], theta=q_true[2], x_hat=belief.mean[0],
+               y_hat=belief.mean[1], theta_hat=belief.mean[2], err_x=err[0], err_y=err[1],
+               err_theta=err[2])
+    if _finite(P_cons, belief.cov, P_act):
+        lam_c = np.linalg.eigvalsh(P_cons)
+        lam_f = np.linalg.eigvalsh(belief.cov)
+        lam_a = np.linalg.eigvalsh(P_act)
+        row.update(
+            info_lambda_min=1.0 / lam_c[-1], info_lambda_max=1.0 / lam_c[0],
+            cov_lambda_max=lam_c[-1], cov_trace=float(np.trace(P_cons)),
+            filter_info_lambda_min=1.0 / lam_f[-1], filter_info_lambda_max=1.0 / lam_f[0],
+            filter_cov_lambda_max=lam_f[-1], filter_cov_trace=float(np.trace(belief.cov)),
+            actual_cov_lambda_max=lam_a[-1], actual_cov_trace=float(np.trace(P_act)),
+            nees=float(err @ np.linalg.solve(belief.cov, err)),
+        )
+    tt = np.asarray(ts["t"])
+    after = tt > 1.0
+    if after.any():
+        pos = np.asarray(ts["coherency_pos"])[after]
+        ang = np.asarray(ts["coherency_theta"])[after]
+        row["coherency_rms"] = float(np.sqrt(np.mean(pos**2)))
+        row["coherency_max"] = float(np.max(pos))
+        row["coherency_theta_max"] = float(np.max(np.abs(ang)))
+    return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in row.items()
+            if k in SUMMARY_COLUMNS}
+
+
+_COV_ENTRIES: dict[str, tuple[int, int]] = {
+    "P_xx": (0, 0), "P_xy": (0, 1), "P_xtheta": (0, 2),
+    "P_yy": (1, 1), "P_ytheta": (1, 2), "P_thetatheta": (2, 2),
+}

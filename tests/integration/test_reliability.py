@@ -1,0 +1,277 @@
+"""Reliability of sweeps: worker crashes, Ctrl-C, SIGKILL of the parent, the folder lock.
+
+Crashes are injected with the test hook ``SENSECTL_TEST_CRASH`` (see ``sensectl.sweep``): the
+worker wrapper ``os._exit(1)``s for the named task, which breaks the process pool exactly like
+an OOM kill. Interruptions run the real CLI in a subprocess (its own session, so SIGINT reaches
+the parent and its workers like a terminal's Ctrl-C) and signal it once the first run is done.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import psutil
+import pytest
+import tomli_w
+from typer.testing import CliRunner
+
+from sensectl import results
+from sensectl.cli import app
+from sensectl.runresult import TIMING_COLUMNS
+from sensectl.sweep import CRASH_ENV, FolderLock
+
+QUICK = Path(__file__).resolve().parents[2] / "scenarios" / "quick.toml"
+SEEDS = 2  # 2 seeds x 3 planners = 6 runs of about 1 s
+#: Generous bound [s] on waiting for a subprocess event on a loaded 2-core machine.
+PATIENCE = 120.0
+
+
+def invoke(*args: str) -> Any:
+    """Run the CLI in-process; an unexpected exception fails the test with its traceback."""
+    result = CliRunner().invoke(app, list(args))
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result
+
+
+def sweep_args(out: Path, jobs: int = 2) -> list[str]:
+    return ["sweep", str(QUICK), "--seeds", str(SEEDS), "--jobs", str(jobs), "--no-record",
+            "--quiet", "--out", str(out)]
+
+
+def comparable(frame: pd.DataFrame) -> pd.DataFrame:
+    drop = [c for c in frame.columns if c in TIMING_COLUMNS or c.endswith("_s")]
+    return frame.drop(columns=drop).reset_index(drop=True)
+
+
+def summary(root: Path) -> pd.DataFrame:
+    return pd.read_parquet(root / results.SUMMARY)
+
+
+def mtimes(root: Path) -> dict[Path, int]:
+    return {p: p.stat().st_mtime_ns for p in (root / "runs").rglob(results.RUN_SUMMARY)}
+
+
+def wait_for(condition: Any, what: str, timeout: float = PATIENCE) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> pd.DataFrame:
+    """The summary of an uninterrupted, crash-free sweep."""
+    out = tmp_path_factory.mktemp("reference") / "out"
+    result = invoke(*sweep_args(out))
+    assert result.exit_code == 0, result.output
+    return summary(out)
+
+
+@pytest.fixture
+def no_crash_hook(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(CRASH_ENV, raising=False)
+
+
+# --- worker crashes ---------------------------------------------------------------------------
+
+
+def test_worker_crash_is_retried_then_failed_and_others_finish(
+    reference: pd.DataFrame, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv(CRASH_ENV, "og:1")
+    out = tmp_path / "crash"
+    result = invoke(*sweep_args(out))
+
+    assert result.exit_code == 1, result.output
+    assert "1 of 6 runs not ok (1 failed)" in result.stderr
+    assert "og/seed-1: failed: worker process died" in result.stderr
+    assert "rebuilding the pool" in result.stderr
+    assert "Traceback" not in result.output
+    got = summary(out)
+    crashed = (got.planner == "og") & (got.seed == 1)
+    assert got.loc[crashed, "status"].tolist() == ["failed"]
+    assert "on each of 2 attempts" in got.loc[crashed, "reason"].item()
+    assert (got.loc[~crashed, "status"] == "ok").all()
+    # the other runs are unaffected, bit for bit (dtypes aside: the failed row's NaN makes
+    # integer columns float)
+    keep = ~((reference.planner == "og") & (reference.seed == 1))
+    pd.testing.assert_frame_equal(
+        comparable(got[~crashed]).drop(columns="reason"),
+        comparable(reference[keep]).drop(columns="reason"),
+        check_dtype=False,
+    )
+    # a failed run is done: it holds its summary.json and nothing else
+    failed_dir = results.run_dir(out, "og", 1)
+    assert [p.name for p in failed_dir.iterdir()] == [results.RUN_SUMMARY]
+
+
+def test_worker_crash_on_first_attempt_only_is_retried_successfully(
+    reference: pd.DataFrame, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv(CRASH_ENV, "cre:0:first,random:1:first")
+    out = tmp_path / "crash-once"
+    result = invoke(*sweep_args(out))
+    assert result.exit_code == 0, result.output
+    assert "retrying" in result.stderr
+    pd.testing.assert_frame_equal(comparable(summary(out)), comparable(reference))
+
+
+# --- interruptions ----------------------------------------------------------------------------
+
+
+def start_sweep(out: Path) -> subprocess.Popen[str]:
+    """The CLI in a subprocess (its own session: a process group like a terminal job)."""
+    env = {k: v for k, v in os.environ.items() if k != CRASH_ENV}
+    return subprocess.Popen(
+        [sys.executable, "-m", "sensectl.cli", *sweep_args(out, jobs=1)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        start_new_session=True,
+    )
+
+
+def first_run_done(process: subprocess.Popen[str], out: Path) -> list[psutil.Process]:
+    """Wait for the first summary.json; return the sweep's child processes (its workers)."""
+    wait_for(lambda: process.poll() is not None or list(out.glob("runs/*/*/summary.json")),
+             "the first finished run")
+    assert process.poll() is None, process.communicate()
+    return psutil.Process(process.pid).children(recursive=True)
+
+
+def assert_all_ended(processes: list[psutil.Process]) -> None:
+    def ended() -> bool:
+        return all(not p.is_running() or p.status() == psutil.STATUS_ZOMBIE for p in processes)
+
+    wait_for(ended, "the workers to end", timeout=15.0)
+
+
+def assert_intact(out: Path) -> None:
+    """Nothing partial: every run folder is complete and every file reads back."""
+    assert not list(out.rglob("*.tmp"))
+    for path in out.glob("runs/*/*"):
+        assert (path / results.RUN_SUMMARY).exists(), f"partial run left: {path}"
+        results.read_run_summary(path / results.RUN_SUMMARY)
+        for table in (results.TIMESERIES, results.PLAN):
+            assert len(pd.read_parquet(path / table)) > 0
+    json.loads((out / results.MANIFEST).read_text())
+
+
+def resume_and_compare(out: Path, reference: pd.DataFrame) -> None:
+    kept = mtimes(out)
+    assert 1 <= len(kept) < 6
+    result = invoke(*sweep_args(out))
+    assert result.exit_code == 0, result.output
+    assert f"{len(kept)} of 6 runs already done" in result.stderr
+    assert {p: t for p, t in mtimes(out).items() if p in kept} == kept  # not redone
+    pd.testing.assert_frame_equal(comparable(summary(out)), comparable(reference))
+
+
+def test_sigkill_of_the_parent_leaves_a_resumable_folder(
+    reference: pd.DataFrame, tmp_path: Path, no_crash_hook: None
+) -> None:
+    out = tmp_path / "killed"
+    process = start_sweep(out)
+    workers = first_run_done(process, out)
+    process.kill()
+    process.communicate(timeout=PATIENCE)
+    assert process.returncode == -signal.SIGKILL
+    assert_all_ended(workers)  # orphaned workers notice and exit
+    # no corrupt file (a leftover *.tmp or a run folder without summary.json is allowed:
+    # the resume removes or redoes it)
+    for path in out.rglob(results.RUN_SUMMARY):
+        results.read_run_summary(path)
+    for path in out.rglob("*.parquet"):
+        pd.read_parquet(path)
+    resume_and_compare(out, reference)
+    assert_intact(out)
+
+
+def test_ctrl_c_stops_cleanly_and_resumes(
+    reference: pd.DataFrame, tmp_path: Path, no_crash_hook: None
+) -> None:
+    out = tmp_path / "interrupted"
+    process = start_sweep(out)
+    workers = first_run_done(process, out)
+    os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    _, stderr = process.communicate(timeout=PATIENCE)
+
+    assert process.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    assert_all_ended(workers)
+    assert_intact(out)
+    assert json.loads((out / results.MANIFEST).read_text())["status"] == "interrupted"
+    FolderLock(out).acquire().release()  # the lock was released
+    resume_and_compare(out, reference)
+
+
+# --- one writer per folder --------------------------------------------------------------------
+
+HOLDER = """
+import fcntl, os, sys, time
+fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT)
+fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+print("locked", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_second_writer_is_refused_and_the_lock_dies_with_its_holder(tmp_path: Path) -> None:
+    out = tmp_path / "locked"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(out / results.LOCK)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "locked"
+        refused = invoke(*sweep_args(out))
+        assert refused.exit_code == 2
+        assert refused.stderr.startswith("error: ")
+        assert "in use by another sensectl process" in refused.stderr
+        assert "Traceback" not in refused.output
+        assert sorted(p.name for p in out.iterdir()) == [results.LOCK]  # nothing written
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder died: its lock with it
+    data = tomllib.loads(QUICK.read_text())
+    data["planners"] = ["random"]
+    small = tmp_path / "small.toml"
+    small.write_text(tomli_w.dumps(data))
+    result = invoke("sweep", str(small), "--seeds", "1", "--jobs", "1", "--no-record",
+                    "--quiet", "--out", str(out))
+    assert result.exit_code == 0, result.output
+
+
+def test_lock_names_the_holding_sensectl_process(tmp_path: Path) -> None:
+    with FolderLock(tmp_path):
+        refused = invoke(*sweep_args(tmp_path))
+    assert refused.exit_code == 2
+    assert f"(pid {os.getpid()})" in refused.stderr
+    assert not (tmp_path / results.MANIFEST).exists()
+
+
+# --- Dask ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_dask_worker_crash_is_retried_then_failed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pytest.importorskip("distributed")
+    monkeypatch.setenv(CRASH_ENV, "og:1")
+    out = tmp_path / "dask-crash"
+    result = invoke(*sweep_args(out), "--executor", "dask")
+    assert result.exit_code == 1, result.output
+    got = summary(out).set_index(["planner", "seed"])
+    assert got.loc[("og", 1), "status"] == "failed"
+    assert "KilledWorker" in got.loc[("og", 1), "reason"]
+    assert (got.drop(index=("og", 1)).status == "ok").all()

@@ -1,0 +1,275 @@
+"""The report from a synthetic results folder written per the results contract.
+
+The folder is made with pandas and :mod:`sensectl.results` (no simulator): three planners, six
+seeds, one diverged and one timed-out run; once without and once with a one-parameter grid.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sensectl import results
+from sensectl.report import ReportError, build_report
+from sensectl.report.stats import HEADLINE_METRICS, STATS_COLUMNS
+from sensectl.runresult import SUMMARY_COLUMNS, plan_columns, timeseries_columns
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+#: A real figure with axes, lines and text is tens of kB; an empty canvas is a few kB.
+MIN_PNG_BYTES = 10_000
+PLANNERS = ("cre", "og", "random")
+SEEDS = range(6)
+SCALES = (0.3, 1.0, 3.0)
+N_CTRL, DEGREE = 6, 3
+#: Runs that do not end ok: (planner, seed) -> (status, reason).
+NOT_OK = {("og", 4): ("diverged", "non-finite covariance at t = 3.2 s"),
+          ("random", 5): ("timeout", "time cap 60 s reached")}
+#: Medians of the synthetic cov_lambda_max per planner: CRE best, OG worst (as in Fig. 2).
+LEVEL = {"cre": 0.02, "og": 0.08, "random": 0.05}
+
+
+def scenario(sweep: dict[str, list[float]] | None) -> dict[str, Any]:
+    """A resolved scenario with the paper's Table I set-up."""
+    out: dict[str, Any] = {
+        "name": "synthetic", "seed": 2018, "seeds": len(SEEDS), "planners": list(PLANNERS),
+        "robot": {"wheel_radius": 0.1, "wheel_base": 0.5, "speed": 1.0},
+        "markers": {"positions": [[0.0, 1.0], [0.0, -1.0]], "noise": [0.9, 0.9], "scale": 1.0},
+        "actuation": {"noise": [0.9, 0.9], "scale": 1.0},
+        "initial": {"state": [-10.0, 0.0, 0.0], "estimate": [-10.4, -0.5, -0.3],
+                    "covariance": [0.16, 0.16, 0.16]},
+        "path": {"control_points": N_CTRL, "degree": DEGREE, "energy": 15.46,
+                 "energy_weight": [0.01, 0.01], "initial": "straight"},
+        "simulation": {"dt": 0.01},
+    }
+    if sweep:
+        out["sweep"] = sweep
+    return out
+
+
+def summary_row(planner: str, seed: int, scale: float, rng: np.random.Generator) -> dict:
+    row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, 0.0)
+    status, reason = NOT_OK.get((planner, seed), ("ok", ""))
+    growth = scale if planner == "og" else 1.0  # OG degrades with the actuation noise
+    lam_max = LEVEL[planner] * growth * float(np.exp(rng.normal(0.0, 0.2)))
+    row.update(planner=planner, seed=seed, status=status, reason=reason, t_final=10.9,
+               energy=15.46, x=-2.5, y=-3.0, theta=-1.0, x_hat=-2.504, y_hat=-2.99,
+               theta_hat=-1.001, err_x=-0.004, err_y=0.01, err_theta=-0.001,
+               info_lambda_min=1.0 / lam_max, info_lambda_max=8.0 / lam_max,
+               cov_lambda_max=lam_max, cov_trace=1.6 * lam_max,
+               filter_info_lambda_min=1.0 / lam_max * (5.0 if planner == "og" else 1.0),
+               filter_info_lambda_max=9.0 / lam_max, filter_cov_lambda_max=lam_max,
+               filter_cov_trace=1.6 * lam_max, actual_cov_lambda_max=1.2 * lam_max,
+               actual_cov_trace=2.0 * lam_max, nees=float(rng.chisquare(3)),
+               iterations=1090, wall_s=float(1.0 + rng.random()), ms_per_iteration=1.0)
+    if status != "ok":
+        row.update(cov_lambda_max=math.nan, cov_trace=math.nan, nees=math.nan)
+    return row
+
+
+def timeseries(seed: int, planner: str) -> pd.DataFrame:
+    cols = timeseries_columns(2)
+    t = np.linspace(0.0, 5.0, 51)
+    bend = {"cre": -0.4, "og": -0.2, "random": 0.1}[planner]
+    x, y = -10.0 + t, bend * t**2 / 5.0
+    data = {c: np.zeros_like(t) for c in cols}
+    data.update(t=t, s=t / 5.0, x=x, y=y, theta=np.arctan2(2 * bend * t / 5.0, 1.0),
+                x_hat=x - 0.4 * np.exp(-t), y_hat=y - 0.5 * np.exp(-t), theta_hat=-0.3 * np.exp(-t),
+                info_lambda_min=6.25 + (3.0 + seed) * t, info_lambda_max=6.25 + 20.0 * t,
+                filter_info_lambda_min=6.25 + (3.0 + seed) * t * (3.0 if planner == "og" else 1.0),
+                filter_info_lambda_max=6.25 + 30.0 * t)
+    return pd.DataFrame(data, columns=list(cols))
+
+
+def plan(planner: str) -> pd.DataFrame:
+    cols = plan_columns(N_CTRL)
+    t = np.array([0.0, 0.0, 0.0, 1.0, 2.0, 3.0])
+    rows = []
+    for k, tk in enumerate(t):
+        ctrl_x = np.linspace(-10.0, -4.0, N_CTRL)
+        ctrl_y = (0.0 if planner == "random" else 0.2 * k) * np.sin(np.linspace(0, np.pi, N_CTRL))
+        row = dict.fromkeys(cols, 0.0)
+        row.update(t=tk, s=tk / 6.0)
+        row.update({f"ctrl_x_{j + 1}": ctrl_x[j] for j in range(N_CTRL)})
+        row.update({f"ctrl_y_{j + 1}": ctrl_y[j] for j in range(N_CTRL)})
+        rows.append(row)
+    return pd.DataFrame(rows, columns=list(cols))
+
+
+def write_results(root: Path, grid: bool) -> Path:
+    """A results folder per the contract; with ``grid``, actuation.scale over :data:`SCALES`."""
+    rng = np.random.default_rng(np.random.SeedSequence(7))
+    sweep = {"actuation.scale": list(SCALES)} if grid else None
+    points = [(f"p{i:03d}", s) for i, s in enumerate(SCALES)] if grid else [(None, 1.0)]
+    rows = []
+    for point, scale in points:
+        for planner in PLANNERS:
+            for seed in SEEDS:
+                row = summary_row(planner, seed, scale, rng)
+                if point is not None:
+                    row.update({"point": point, "actuation.scale": scale})
+                run = results.run_dir(root, planner, seed, point)
+                results.atomic_write_parquet(run / results.TIMESERIES, timeseries(seed, planner))
+                results.atomic_write_parquet(run / results.PLAN, plan(planner))
+                results.atomic_write_json(run / results.RUN_SUMMARY, row)
+                rows.append(row)
+    results.atomic_write_parquet(root / results.SUMMARY, pd.DataFrame(rows))
+    results.atomic_write_json(root / results.MANIFEST, {
+        "schema_version": results.SCHEMA_VERSION, "sensectl_version": "0.1.0",
+        "git": {"commit": "0" * 40, "dirty": False}, "scenario": scenario(sweep)})
+    return root
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["single", "grid"])
+def built(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
+    root = write_results(tmp_path_factory.mktemp("grid" if request.param else "single"),
+                         request.param)
+    out = build_report(root, "json")
+    return request.param, root, out
+
+
+def test_every_file_is_written(built) -> None:
+    grid, root, out = built
+    report = root / "report"
+    for name in ("report.md", "report.html", "report.json", "stats.csv"):
+        assert (report / name).stat().st_size > 0, name
+    assert out.path == report / "report.json"
+    assert json.loads(out.path.read_text()) == json.loads(json.dumps(out.data))
+    pngs = sorted((report / "figures").glob("*.png"))
+    n_points = len(SCALES) if grid else 1
+    expected = 3 * n_points + (len(HEADLINE_METRICS) if grid else 0)  # fig1, fig2, fig2_actual
+    assert len(pngs) == expected
+    for png in pngs:
+        data = png.read_bytes()
+        assert data[:8] == PNG_MAGIC, png.name
+        assert len(data) > MIN_PNG_BYTES, png.name
+    assert not list(root.glob(".report-*")), "temporary folders left behind"
+
+
+def test_markdown_links_every_figure_and_html_embeds_them(built) -> None:
+    _, root, _ = built
+    report = root / "report"
+    md = (report / "report.md").read_text()
+    html = (report / "report.html").read_text()
+    pngs = sorted(p.relative_to(report).as_posix() for p in (report / "figures").glob("*.png"))
+    for rel in pngs:
+        assert f"]({rel})" in md
+    assert html.count('src="data:image/png;base64,') == len(pngs)
+    assert 'src="figures/' not in html and "<link" not in html
+
+
+def test_failed_runs_are_listed_and_left_out(built) -> None:
+    grid, root, out = built
+    md = (root / "report" / "report.md").read_text()
+    for (planner, seed), (status, reason) in NOT_OK.items():
+        assert reason in md
+        listed = [r for r in out.data["not_ok"] if r["planner"] == planner and r["seed"] == seed]
+        assert len(listed) == (len(SCALES) if grid else 1)
+        assert all(r["status"] == status and r["reason"] == reason for r in listed)
+    for section in out.data["sections"]:
+        n = {r["planner"]: r["n"] for r in section["describe"]}
+        assert n == {"cre": len(SEEDS), "og": len(SEEDS) - 1, "random": len(SEEDS) - 1}
+
+
+def test_stats_csv_has_one_row_per_metric_pair_point(built) -> None:
+    grid, root, _ = built
+    with (root / "report" / "stats.csv").open() as fh:
+        reader = csv.DictReader(fh)
+        rows = list(reader)
+        header = reader.fieldnames
+    grid_cols = ["point", "actuation.scale"] if grid else []
+    assert header == [*grid_cols, *STATS_COLUMNS]
+    n_points = len(SCALES) if grid else 1
+    assert len(rows) == len(HEADLINE_METRICS) * 3 * n_points
+    # og has seed 4 missing, random seed 5: cre-og pairs on 5 seeds, og-random on 4.
+    pairs = {(r["a"], r["b"]): int(r["n_pairs"]) for r in rows if r["metric"] == "cov_trace"}
+    assert pairs == {("cre", "og"): 5, ("cre", "random"): 5, ("og", "random"): 4}
+
+
+def test_json_carries_p_values_and_effect_sizes(built) -> None:
+    grid, _, out = built
+    json.dumps(out.data, allow_nan=False)  # no NaN anywhere
+    rows = [r for s in out.data["sections"] for r in s["comparisons"]]
+    assert rows and all(r["ranksum_p_holm"] is not None for r in rows)
+    for key in ("ranksum_p", "ranksum_p_holm", "signedrank_p", "signedrank_p_holm", "cles",
+                "rank_biserial", "ci_low", "ci_high"):
+        assert all(isinstance(r[key], float) for r in rows), key
+    # CRE's consistent lambda_max is about 4x smaller than OG's in every run: CLES = 1.
+    cre_og = [r for r in rows if r["metric"] == "cov_lambda_max" and r["a"] == "cre"
+              and r["b"] == "og"]
+    if grid:
+        cre_og = cre_og[1:]  # at actuation.scale 0.3 OG's growth factor overlaps CRE
+    assert all(r["cles"] == 1.0 and r["rank_biserial"] == 1.0 for r in cre_og)
+    assert all(r["median_diff"] < 0 for r in cre_og)
+
+
+def test_paper_values_stand_beside_table1_like_points(built) -> None:
+    grid, root, out = built
+    like = {s["point"]: s["table1_like"] for s in out.data["sections"]}
+    assert like == ({"p000": False, "p001": True, "p002": False} if grid else {None: True})
+    md = (root / "report" / "report.md").read_text()
+    assert md.count("| og (paper) |") == 1 and "| 62.6 | 566 |" in md
+    for s in out.data["sections"]:
+        if s["table1_like"]:
+            assert s["paper_table1"]["og"]["info_lambda_min"] == 22.16
+
+
+def test_rebuild_is_deterministic_and_replaces_the_folder(tmp_path: Path) -> None:
+    root = write_results(tmp_path, grid=False)
+    first = build_report(root, "md")
+    stale = root / "report" / "figures" / "stale.png"
+    stale.write_bytes(b"old")
+    before = {p.name: p.read_bytes() for p in (root / "report").rglob("*") if p.is_file()}
+    second = build_report(root, "html")
+    after = {p.name: p.read_bytes() for p in (root / "report").rglob("*") if p.is_file()}
+    assert first.path.name == "report.md" and second.path.name == "report.html"
+    assert not stale.exists()
+    before.pop("stale.png")
+    assert before == after
+
+
+def test_folder_without_results_is_a_report_error(tmp_path: Path) -> None:
+    with pytest.raises(ReportError, match="no results"):
+        build_report(tmp_path)
+    with pytest.raises(ReportError, match="not a results folder"):
+        build_report(tmp_path / "missing")
+    with pytest.raises(ReportError, match="unknown format"):
+        build_report(tmp_path, "pdf")
+
+
+def test_report_of_a_real_quick_sweep(tmp_path: Path) -> None:
+    """End to end on the real simulator: scenarios/quick.toml, one seed, no recordings.
+
+    One run per planner is also the tiny-n case on real data: every test and interval is
+    undefined (None in JSON) and nothing crashes.
+    """
+    from sensectl.scenario import load_scenario
+    from sensectl.sweep import SweepOptions, run_sweep
+
+    quick = Path(__file__).resolve().parents[2] / "scenarios" / "quick.toml"
+    outcome = run_sweep(load_scenario(quick),
+                        SweepOptions(out=tmp_path / "quick", seeds=(0,), jobs=2, record=False))
+    out = build_report(outcome.root, "json")
+    report = outcome.root / "report"
+    assert {p.name for p in (report / "figures").glob("*.png")} == {
+        "fig1.png", "fig2.png", "fig2_actual.png"}
+    assert all(p.stat().st_size > MIN_PNG_BYTES for p in (report / "figures").glob("*.png"))
+    json.dumps(out.data, allow_nan=False)
+    (section,) = out.data["sections"]
+    assert section["table1_like"] is False  # quick.toml's budget is 4, not the paper's 15.46
+    ok = outcome.summary[outcome.summary["status"] == "ok"].set_index("planner")
+    assert {r["planner"] for r in section["table1"]} == set(ok.index)
+    for row in section["table1"]:
+        assert row["info_lambda_min"] == ok.at[row["planner"], "info_lambda_min"]
+        assert row["seed"] == 0
+    assert len(section["comparisons"]) == len(HEADLINE_METRICS) * 3
+    for row in section["comparisons"]:
+        assert row["n_a"] == row["n_b"] == 1 and row["n_pairs"] == 1
+        assert row["ranksum_p"] is None and row["signedrank_p"] is None and row["cles"] is None
+        assert row["median_diff"] is not None

@@ -1,0 +1,298 @@
+"""Sweeps through the CLI: identical numbers for any executor and worker count, grid layout,
+resume, digest refusal and --force, and the parent's bounded memory.
+
+Every sweep runs the real simulator on ``scenarios/quick.toml`` without recordings, with few
+seeds (about 1 s per run), so the whole module takes well under a minute on two cores.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import shutil
+import tomllib
+import weakref
+from concurrent.futures import Future
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+import tomli_w
+from typer.testing import CliRunner
+
+from sensectl import results
+from sensectl.cli import app
+from sensectl.config import RunConfig
+from sensectl.runresult import SUMMARY_COLUMNS, TIMING_COLUMNS, RunResult
+from sensectl.scenario import load_scenario
+from sensectl.sweep import Task, execute
+
+QUICK = Path(__file__).resolve().parents[2] / "scenarios" / "quick.toml"
+#: Seeds of the reference sweep: 2 seeds x 3 planners = 6 runs.
+SEEDS = 2
+
+
+def invoke(*args: str) -> Any:
+    """Run the CLI in-process; an unexpected exception fails the test with its traceback."""
+    result = CliRunner().invoke(app, list(args))
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result
+
+
+def derived(
+    tmp_path: Path, name: str, sweep: dict[str, list[Any]] | None = None, **changes: Any
+) -> Path:
+    """quick.toml with ``{"section.field": value}`` / ``{"field": value}`` changes applied
+    and, optionally, a ``[sweep]`` grid."""
+    data = tomllib.loads(QUICK.read_text())
+    for key, value in changes.items():
+        section, _, field = key.rpartition(".")
+        (data.setdefault(section, {}) if section else data)[field] = value
+    if sweep is not None:
+        data["sweep"] = sweep
+    path = tmp_path / f"{name}.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def comparable(frame: pd.DataFrame) -> pd.DataFrame:
+    """The summary without timing columns (wall_s, ms_per_iteration, anything ending in _s)."""
+    drop = [c for c in frame.columns if c in TIMING_COLUMNS or c.endswith("_s")]
+    return frame.drop(columns=drop).reset_index(drop=True)
+
+
+def sweep(out: Path, *extra: str, scenario: Path = QUICK) -> Any:
+    return invoke("sweep", str(scenario), "--seeds", str(SEEDS), "--no-record", "--quiet",
+                  "--out", str(out), *extra)
+
+
+def mtimes(root: Path) -> dict[Path, int]:
+    return {p: p.stat().st_mtime_ns for p in (root / "runs").rglob(results.RUN_SUMMARY)}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted sweep of quick.toml on 2 process workers."""
+    out = tmp_path_factory.mktemp("reference") / "out"
+    result = sweep(out, "--jobs", "2")
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_reference_sweep_is_complete_and_sorted(reference: Path) -> None:
+    summary = pd.read_parquet(reference / results.SUMMARY)
+    assert len(summary) == 3 * SEEDS
+    assert list(summary.columns[:2]) == ["planner", "seed"]
+    assert set(SUMMARY_COLUMNS) <= set(summary.columns)
+    assert list(zip(summary.planner, summary.seed, strict=True)) == [
+        (p, k) for p in ("cre", "og", "random") for k in range(SEEDS)
+    ]
+    assert (summary.status == "ok").all()
+    assert (summary.wall_s > 0).all()
+    # seeds differ (the comparison below would be vacuous on constant columns)
+    assert summary.info_lambda_min.nunique() == len(summary)
+    for planner, seed in zip(summary.planner, summary.seed, strict=True):
+        run = results.run_dir(reference, planner, int(seed))
+        assert {p.name for p in run.iterdir()} == {"summary.json", "timeseries.parquet",
+                                                   "plan.parquet"}
+        assert len(pd.read_parquet(run / results.TIMESERIES)) > 10
+
+
+def test_manifest_records_provenance(reference: Path) -> None:
+    manifest = json.loads((reference / results.MANIFEST).read_text())
+    assert manifest["schema_version"] == results.SCHEMA_VERSION
+    assert manifest["digest"] == load_scenario(QUICK).digest()
+    assert manifest["scenario"] == load_scenario(QUICK).resolved()
+    assert manifest["status"] == "complete"
+    assert manifest["layout"] == "flat"
+    assert manifest["started"] <= manifest["finished"]
+    assert set(manifest["git"]) == {"commit", "dirty"}
+    assert set(results.RECORDED_PACKAGES) <= set(manifest["packages"])
+    assert manifest["packages"]["numpy"] == np.__version__
+    assert manifest["host"]["hostname"]
+    assert manifest["command"]
+    assert manifest["invocation"]["seeds"] == list(range(SEEDS))
+    assert manifest["counts"] == {"total": 6, "skipped": 0, "ran": 6, "ok": 6}
+
+
+def test_one_worker_gives_identical_numbers(reference: Path, tmp_path: Path) -> None:
+    result = sweep(tmp_path / "one", "--jobs", "1")
+    assert result.exit_code == 0, result.output
+    pd.testing.assert_frame_equal(
+        comparable(pd.read_parquet(tmp_path / "one" / results.SUMMARY)),
+        comparable(pd.read_parquet(reference / results.SUMMARY)),
+    )
+    # the per-run tables too
+    run = results.run_dir(tmp_path / "one", "og", 1)
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(run / results.TIMESERIES),
+        pd.read_parquet(results.run_dir(reference, "og", 1) / results.TIMESERIES),
+    )
+
+
+def test_dask_local_cluster_gives_identical_numbers(reference: Path, tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
+    result = sweep(tmp_path / "dask", "--jobs", "2", "--executor", "dask")
+    assert result.exit_code == 0, result.output
+    pd.testing.assert_frame_equal(
+        comparable(pd.read_parquet(tmp_path / "dask" / results.SUMMARY)),
+        comparable(pd.read_parquet(reference / results.SUMMARY)),
+    )
+
+
+def test_resume_finishes_only_missing_runs(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "resume"
+    shutil.copytree(reference, out)
+    (out / results.SUMMARY).unlink()
+    # an interrupted write: tables present, no summary.json, a stray temporary file
+    (results.run_dir(out, "og", 1) / results.RUN_SUMMARY).unlink()
+    (results.run_dir(out, "og", 1) / ".timeseries.parquet.x1y2.tmp").write_bytes(b"partial")
+    shutil.rmtree(results.run_dir(out, "random", 0))
+    kept = mtimes(out)
+    assert len(kept) == 4
+
+    result = sweep(out, "--jobs", "2")
+    assert result.exit_code == 0, result.output
+    assert "4 of 6 runs already done" in result.stderr
+    assert "2 ran, 4 already done" in result.stderr
+    assert {p: t for p, t in mtimes(out).items() if p in kept} == kept  # never redone
+    assert not list(out.rglob("*.tmp"))
+    pd.testing.assert_frame_equal(
+        comparable(pd.read_parquet(out / results.SUMMARY)),
+        comparable(pd.read_parquet(reference / results.SUMMARY)),
+    )
+    manifest = json.loads((out / results.MANIFEST).read_text())
+    assert len(manifest["history"]) == 1 and manifest["counts"]["skipped"] == 4
+
+    before = mtimes(out)
+    again = sweep(out, "--jobs", "2")
+    assert again.exit_code == 0
+    assert "all 6 runs already done" in again.stderr
+    assert mtimes(out) == before
+
+
+def test_different_scenario_is_refused_unless_force(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "other"
+    shutil.copytree(reference, out)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    other = derived(tmp_path, "other", **{"actuation.scale": 0.5, "planners": ["random"]})
+
+    refused = invoke("sweep", str(other), "--seeds", "1", "--no-record", "--quiet",
+                     "--out", str(out))
+    assert refused.exit_code == 2
+    assert "different scenario" in refused.stderr and "--force" in refused.stderr
+    assert refused.stderr.startswith("error: ")
+    assert "Traceback" not in refused.output
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+    forced = invoke("sweep", str(other), "--seeds", "1", "--no-record", "--quiet",
+                    "--out", str(out), "--force")
+    assert forced.exit_code == 0, forced.output
+    assert sorted(p.parent.relative_to(out) for p in out.rglob(results.RUN_SUMMARY)) == [
+        Path("runs/random/seed-0")
+    ]
+    summary = pd.read_parquet(out / results.SUMMARY)
+    assert list(summary.planner) == ["random"]
+    manifest = json.loads((out / results.MANIFEST).read_text())
+    assert manifest["digest"] == load_scenario(other).digest()
+    assert manifest["history"] == []
+
+
+def test_grid_sweep_layout_columns_and_run_refusal(tmp_path: Path) -> None:
+    grid = derived(tmp_path, "grid", sweep={"actuation.scale": [0.5, 2.0]},
+                   planners=["og", "random"])
+    out = tmp_path / "grid-out"
+
+    result = invoke("sweep", str(grid), "--seeds", "1", "--jobs", "2", "--no-record", "--quiet",
+                    "--out", str(out))
+    assert result.exit_code == 0, result.output
+    summary = pd.read_parquet(out / results.SUMMARY)
+    assert list(summary.columns[:4]) == ["planner", "seed", "point", "actuation.scale"]
+    assert list(zip(summary.point, summary.planner, summary["actuation.scale"], strict=True)) == [
+        ("p000", "og", 0.5), ("p000", "random", 0.5), ("p001", "og", 2.0), ("p001", "random", 2.0)
+    ]
+    for point, planner in zip(summary.point, summary.planner, strict=True):
+        row = json.loads((out / "runs" / point / planner / "seed-0" / "summary.json").read_text())
+        assert row["point"] == point
+    # more actuation noise, less information, for the same seed and planner
+    by = summary.set_index(["point", "planner"])
+    assert by.loc[("p001", "og"), "cov_trace"] > by.loc[("p000", "og"), "cov_trace"]
+    manifest = json.loads((out / results.MANIFEST).read_text())
+    assert manifest["layout"] == "grid"
+    assert manifest["invocation"]["points"] == {"p000": {"actuation.scale": 0.5},
+                                                "p001": {"actuation.scale": 2.0}}
+    table = result.stdout.splitlines()
+    assert table[0].split()[:4] == ["point", "planner", "runs", "ok"]
+    assert [line.split()[:4] for line in table[1:]] == [
+        ["p000", "og", "1", "1"], ["p000", "random", "1", "1"],
+        ["p001", "og", "1", "1"], ["p001", "random", "1", "1"],
+    ]
+
+    # `run` ignores the grid: it may not mix flat runs into this grid folder
+    refused = invoke("run", str(grid), "--no-record", "--out", str(out))
+    assert refused.exit_code == 2
+    assert "grid is ignored" in refused.stderr and "--force" in refused.stderr
+
+
+# --- the parent's memory stays flat -----------------------------------------------------------
+
+REFS: list[weakref.ref[RunResult]] = []  # RunResult is unhashable: no WeakSet
+PEAK = [0]
+
+
+def alive() -> int:
+    """RunResults still referenced from anywhere."""
+    gc.collect()
+    return sum(ref() is not None for ref in REFS)
+
+ROWS = 20_000  # ~5 MB of timeseries per fake result
+
+
+class InlineExecutor:
+    """Runs each task at submission, in this process: the loop's bookkeeping, no processes."""
+
+    capacity = 3
+
+    def submit(self, fn: Any, task: Task) -> Future[Any]:
+        future: Future[Any] = Future()
+        future.set_result(fn(task))
+        return future
+
+    def wait(self, futures: set[Future[Any]], timeout: float) -> set[Future[Any]]:
+        return {f for f in futures if f.done()}
+
+    def is_broken(self, exc: BaseException) -> bool:
+        return False
+
+    def restart(self) -> None:
+        pass
+
+    def close(self, *, cancel: bool) -> None:
+        pass
+
+
+def big_worker(task: Task) -> RunResult:
+    """A fake worker returning a large result; records how many results are alive."""
+    PEAK[0] = max(PEAK[0], alive())
+    summary: dict[str, Any] = {c: 0.0 for c in SUMMARY_COLUMNS}
+    summary.update(planner=task.planner, seed=task.seed, status="ok", reason="")
+    columns = {f"c{i}": np.full(ROWS, float(task.seed)) for i in range(30)}
+    result = RunResult(summary=summary, timeseries=columns, plan={"t": np.zeros(3)},
+                       markers=np.zeros((2, 2)), knots=np.zeros(10), degree=3,
+                       initial_ctrl=np.zeros((6, 2)), preplanned_ctrl=np.zeros((6, 2)),
+                       final_ctrl=np.zeros((6, 2)), energy_budget=1.0)
+    REFS.append(weakref.ref(result))
+    return result
+
+
+def test_results_stream_to_disk_with_bounded_memory(tmp_path: Path) -> None:
+    tasks = [Task(planner="random", seed=k, config=RunConfig()) for k in range(40)]
+    report = execute(tasks, tmp_path, InlineExecutor, record=False, worker=big_worker)
+    assert report.ran == 40 and report.statuses == {"ok": 40}
+    assert len(list((tmp_path / "runs").rglob(results.RUN_SUMMARY))) == 40
+    # at most the in-flight results (plus the one being written) were ever alive together
+    assert 1 <= PEAK[0] <= InlineExecutor.capacity + 1
+    assert alive() == 0
