@@ -61,13 +61,15 @@ class PlannerConfig:
     gain_coherency: float = 25.0  # K1 [1/s]
     gain_regularity: float = 25.0  # K2 [1/s]
     gain_energy: float = 25.0  # K3 (lambda_3) [1/s]
-    gain_information: float = 2.0  # K4 [m^2/s]: speed of ascent along grad log ||P^-1||_mu
+    gain_information: float = 50.0  # K4 [m^2/s]: speed of ascent along grad log ||P^-1||_mu
     step_cap: float = 0.05  # [m] max control-point displacement of the information task per update
     delta_min: float = 0.5  # regularity: |gamma'(s)| may never reach this [m]
     delta_max: float = 2.0  # regularity: the potential vanishes above this [m]
-    preplan_iterations: int = 300  # task-law iterations from q_hat(t0) before the robot moves
+    preplan_iterations: int = 3000  # task-law iterations from q_hat(t0) before the robot moves
     og_models_actuation_noise: bool = False  # OG's EKF uses V (True) or V = 0 (False, the paper)
-    prediction: str = "propagated"  # "propagated" (eq. 7 from the filter's P^-1) | "sum" (Problem 2)
+    prediction: str = (
+        "propagated"  # "propagated" (eq. 7 from the filter's P^-1) | "sum" (Problem 2)
+    )
 
 
 @dataclass(frozen=True)

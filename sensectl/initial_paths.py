@@ -21,7 +21,9 @@ from sensectl.core import bspline, information
 FloatArray = NDArray[np.float64]
 
 
-def _energy(ctrl: FloatArray, knots: FloatArray, degree: int, T_inv: FloatArray, M: FloatArray) -> float:
+def _energy(
+    ctrl: FloatArray, knots: FloatArray, degree: int, T_inv: FloatArray, M: FloatArray
+) -> float:
     return information.energy(ctrl, knots, degree, 0.0, T_inv, M, 16)[0]
 
 
@@ -50,8 +52,9 @@ def random_path(
 ) -> FloatArray:
     """The seed's random control points (N, 2), scaled to spend the budget."""
     n = path.control_points
-    turns = np.clip(rng.normal(0.0, path.random_turn_std, n - 2), -path.random_turn_max,
-                    path.random_turn_max)
+    turns = np.clip(
+        rng.normal(0.0, path.random_turn_std, n - 2), -path.random_turn_max, path.random_turn_max
+    )
     lengths = rng.uniform(0.5, 1.5, n - 1)
     heading = estimate[2] + np.concatenate([[0.0], np.cumsum(turns)])
     legs = lengths[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)

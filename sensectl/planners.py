@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.config import PlannerConfig, RunConfig
-from sensectl.core import bspline, information, kernels, tasks, unicycle
+from sensectl.core import bspline, kernels, unicycle
 
 FloatArray = NDArray[np.float64]
 
@@ -73,10 +73,10 @@ class PlanningProblem:
             n_ctrl=path.control_points,
             markers=markers,
             R=R,
-            R_inv=np.linalg.solve(R, np.eye(R.shape[0])),
+            R_inv=np.asarray(np.linalg.solve(R, np.eye(R.shape[0])), dtype=np.float64),
             V=V,
             T=T,
-            T_inv=np.linalg.solve(T, np.eye(2)),
+            T_inv=np.asarray(np.linalg.solve(T, np.eye(2)), dtype=np.float64),
             W=T @ V @ T.T,
             M=np.diag(np.asarray(path.energy_weight, dtype=float)),
             speed=config.robot.speed,
@@ -121,9 +121,18 @@ class CREPlanner:
         zero = np.zeros((3, 3))
         start, add = (info, zero) if problem.cfg.prediction == "propagated" else (zero, info)
         value, grad, matrix = kernels.cre_cost_grad(
-            np.ascontiguousarray(ctrl), problem.knots, problem.degree, float(s_t), start, add,
-            problem.markers, problem.R_inv, problem.W, problem.speed,
-            problem.cfg.horizon_steps, problem.cfg.schatten_mu,
+            np.ascontiguousarray(ctrl),
+            problem.knots,
+            problem.degree,
+            float(s_t),
+            start,
+            add,
+            problem.markers,
+            problem.R_inv,
+            problem.W,
+            problem.speed,
+            problem.cfg.horizon_steps,
+            problem.cfg.schatten_mu,
         )
         return Objective(float(value), grad, matrix)
 
@@ -140,9 +149,16 @@ class OGPlanner:
         self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
     ) -> Objective:
         value, grad, matrix = kernels.og_cost_grad(
-            np.ascontiguousarray(ctrl), problem.knots, problem.degree, float(s_t), info,
-            problem.markers, problem.R_inv, problem.speed,
-            problem.cfg.horizon_steps, problem.cfg.schatten_mu,
+            np.ascontiguousarray(ctrl),
+            problem.knots,
+            problem.degree,
+            float(s_t),
+            info,
+            problem.markers,
+            problem.R_inv,
+            problem.speed,
+            problem.cfg.horizon_steps,
+            problem.cfg.schatten_mu,
         )
         return Objective(float(value), grad, matrix)
 
@@ -207,34 +223,45 @@ def law_step(
     info: FloatArray,
     energy_spent: float,
 ) -> LawStep:
-    """Advance the control points by one planner period under the prioritised law."""
+    """Advance the control points by one planner period under the prioritised law.
+
+    Task 4's measure comes from ``planner.objective``; everything else is one compiled call,
+    :func:`sensectl.core.kernels.law`: tasks 1-3 (coherency, regularity while U > 0, energy)
+    composed by strict priority, plus the capped ascent of log J in their null space. Equal up
+    to rounding to composing ``information.coherency``/``regularity``/``energy`` with
+    ``tasks.prioritized_velocity`` (``tests/unit/test_kernels.py`` checks it).
+    """
     cfg = problem.cfg
-    dt = cfg.period
-    q_gamma, J1 = information.coherency(ctrl, problem.knots, problem.degree, s_t)
-    o1 = q_gamma - q_hat
-    o1[2] = float(unicycle.wrap_angle(o1[2]))
-    U, J2 = information.regularity(
-        ctrl, problem.knots, problem.degree, s_t, cfg.delta_min, cfg.delta_max,
-        problem.nodes_per_span,
-    )
-    E, J3 = information.energy(
-        ctrl, problem.knots, problem.degree, s_t, problem.T_inv, problem.M, problem.nodes_per_span
-    )
-    o3 = E - (problem.energy_budget - energy_spent)
-    stack: list[tuple[FloatArray, FloatArray]] = [(J1, -cfg.gain_coherency * o1)]
-    if U > 0.0:
-        stack.append((J2[None, :], np.array([-cfg.gain_regularity * U])))
-    stack.append((J3[None, :], np.array([-cfg.gain_energy * o3])))
-    u, N, kept = tasks.prioritized_velocity(stack, None, 2 * problem.n_ctrl)
-    if U <= 0.0:
-        kept.insert(1, False)
     objective = planner.objective(problem, ctrl, s_t, info)
-    step = dt * u
-    if objective is not None and objective.value > 0.0:
-        ascent = dt * cfg.gain_information * (N @ (objective.gradient / objective.value))
-        norm = float(np.linalg.norm(ascent))
-        if norm > cfg.step_cap:
-            ascent *= cfg.step_cap / norm
-        step = step + ascent
-    new_ctrl = from_params(to_params(ctrl) + step)
-    return LawStep(new_ctrl, o1, float(U), float(o3), objective, tuple(kept))
+    ascend = objective is not None and objective.value > 0.0
+    gradient = np.zeros(2 * problem.n_ctrl)
+    value = 1.0
+    if objective is not None and ascend:
+        gradient = np.ascontiguousarray(objective.gradient, dtype=np.float64)
+        value = float(objective.value)
+    gl_x, gl_w = kernels.gauss_legendre(problem.nodes_per_span)
+    new_ctrl, o1, U, o3, kept_coherency, kept_regularity, kept_energy = kernels.law(
+        np.ascontiguousarray(ctrl, dtype=np.float64),
+        problem.knots,
+        int(problem.degree),
+        float(s_t),
+        np.ascontiguousarray(q_hat, dtype=np.float64),
+        float(problem.energy_budget - energy_spent),
+        problem.T_inv,
+        problem.M,
+        float(cfg.delta_min),
+        float(cfg.delta_max),
+        gl_x,
+        gl_w,
+        float(cfg.gain_coherency),
+        float(cfg.gain_regularity),
+        float(cfg.gain_energy),
+        float(cfg.period),
+        float(cfg.gain_information),
+        float(cfg.step_cap),
+        gradient,
+        value,
+        ascend,
+    )
+    kept = (kept_coherency, kept_regularity, kept_energy)
+    return LawStep(new_ctrl, o1, float(U), float(o3), objective, kept)

@@ -103,7 +103,9 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     n_markers = problem.markers.shape[0]
 
     # Every planner draws the seed's random path, so the streams stay aligned across planners.
-    ctrl_random = random_path(q_hat0, config.path, problem.knots, problem.T_inv, problem.M, rng_path)
+    ctrl_random = random_path(
+        q_hat0, config.path, problem.knots, problem.T_inv, problem.M, rng_path
+    )
     if planner == "random" or config.path.initial == "random":
         ctrl = ctrl_random
     else:
@@ -152,7 +154,9 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     def planner_update() -> None:
         nonlocal ctrl, planner_time, iterations, last_coh
         tic = time.perf_counter()
-        step = law_step(problem, plan_obj, ctrl, s, belief.mean, _information(belief.cov), energy_spent)
+        step = law_step(
+            problem, plan_obj, ctrl, s, belief.mean, _information(belief.cov), energy_spent
+        )
         planner_time += time.perf_counter() - tic
         iterations += 1
         if not _finite(step.ctrl):
@@ -163,9 +167,14 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
 
     def record_step() -> None:
         values: dict[str, float] = {
-            "t": t, "s": s,
-            "x": q_true[0], "y": q_true[1], "theta": q_true[2],
-            "x_hat": belief.mean[0], "y_hat": belief.mean[1], "theta_hat": belief.mean[2],
+            "t": t,
+            "s": s,
+            "x": q_true[0],
+            "y": q_true[1],
+            "theta": q_true[2],
+            "x_hat": belief.mean[0],
+            "y_hat": belief.mean[1],
+            "theta_hat": belief.mean[2],
         }
         for name, (a, b) in _COV_ENTRIES.items():
             values[name] = belief.cov[a, b]
@@ -189,7 +198,10 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         k = 0
         while s < 1.0:
             if t >= config.simulation.time_cap - 1e-12:
-                status, reason = "timeout", f"time cap {config.simulation.time_cap:g} s reached at s = {s:.4f}"
+                status, reason = (
+                    "timeout",
+                    f"time cap {config.simulation.time_cap:g} s reached at s = {s:.4f}",
+                )
                 break
             pt = _path_point(problem, ctrl, s)
             speed_s = float(np.hypot(*pt[1]))
@@ -241,8 +253,21 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
 
     wall = time.perf_counter() - wall0
     summary = _summary(
-        planner, seed, status, reason, t, energy_spent, q_true, belief, P_cons, P_act,
-        ts, min_speed / cfg.delta_min, iterations, wall, planner_time,
+        planner,
+        seed,
+        status,
+        reason,
+        t,
+        energy_spent,
+        q_true,
+        belief,
+        P_cons,
+        P_act,
+        ts,
+        min_speed / cfg.delta_min,
+        iterations,
+        wall,
+        planner_time,
     )
     return RunResult(
         summary=summary,
@@ -277,25 +302,46 @@ def _summary(
 ) -> dict[str, Any]:
     nan = math.nan
     row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, nan)
-    row.update(planner=planner, seed=int(seed), status=status, reason=reason,
-               t_final=t, energy=energy_spent, iterations=int(iterations), wall_s=wall,
-               ms_per_iteration=1e3 * planner_time / iterations if iterations else nan,
-               min_speed_ratio=min_speed_ratio if math.isfinite(min_speed_ratio) else nan)
+    row.update(
+        planner=planner,
+        seed=int(seed),
+        status=status,
+        reason=reason,
+        t_final=t,
+        energy=energy_spent,
+        iterations=int(iterations),
+        wall_s=wall,
+        ms_per_iteration=1e3 * planner_time / iterations if iterations else nan,
+        min_speed_ratio=min_speed_ratio if math.isfinite(min_speed_ratio) else nan,
+    )
     err = belief.mean - q_true
     err[2] = float(unicycle.wrap_angle(err[2]))
-    row.update(x=q_true[0], y=q_true[1], theta=q_true[2], x_hat=belief.mean[0],
-               y_hat=belief.mean[1], theta_hat=belief.mean[2], err_x=err[0], err_y=err[1],
-               err_theta=err[2])
+    row.update(
+        x=q_true[0],
+        y=q_true[1],
+        theta=q_true[2],
+        x_hat=belief.mean[0],
+        y_hat=belief.mean[1],
+        theta_hat=belief.mean[2],
+        err_x=err[0],
+        err_y=err[1],
+        err_theta=err[2],
+    )
     if _finite(P_cons, belief.cov, P_act):
         lam_c = np.linalg.eigvalsh(P_cons)
         lam_f = np.linalg.eigvalsh(belief.cov)
         lam_a = np.linalg.eigvalsh(P_act)
         row.update(
-            info_lambda_min=1.0 / lam_c[-1], info_lambda_max=1.0 / lam_c[0],
-            cov_lambda_max=lam_c[-1], cov_trace=float(np.trace(P_cons)),
-            filter_info_lambda_min=1.0 / lam_f[-1], filter_info_lambda_max=1.0 / lam_f[0],
-            filter_cov_lambda_max=lam_f[-1], filter_cov_trace=float(np.trace(belief.cov)),
-            actual_cov_lambda_max=lam_a[-1], actual_cov_trace=float(np.trace(P_act)),
+            info_lambda_min=1.0 / lam_c[-1],
+            info_lambda_max=1.0 / lam_c[0],
+            cov_lambda_max=lam_c[-1],
+            cov_trace=float(np.trace(P_cons)),
+            filter_info_lambda_min=1.0 / lam_f[-1],
+            filter_info_lambda_max=1.0 / lam_f[0],
+            filter_cov_lambda_max=lam_f[-1],
+            filter_cov_trace=float(np.trace(belief.cov)),
+            actual_cov_lambda_max=lam_a[-1],
+            actual_cov_trace=float(np.trace(P_act)),
             nees=float(err @ np.linalg.solve(belief.cov, err)),
         )
     tt = np.asarray(ts["t"])
@@ -306,11 +352,18 @@ def _summary(
         row["coherency_rms"] = float(np.sqrt(np.mean(pos**2)))
         row["coherency_max"] = float(np.max(pos))
         row["coherency_theta_max"] = float(np.max(np.abs(ang)))
-    return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in row.items()
-            if k in SUMMARY_COLUMNS}
+    return {
+        k: (float(v) if isinstance(v, np.floating) else v)
+        for k, v in row.items()
+        if k in SUMMARY_COLUMNS
+    }
 
 
 _COV_ENTRIES: dict[str, tuple[int, int]] = {
-    "P_xx": (0, 0), "P_xy": (0, 1), "P_xtheta": (0, 2),
-    "P_yy": (1, 1), "P_ytheta": (1, 2), "P_thetatheta": (2, 2),
+    "P_xx": (0, 0),
+    "P_xy": (0, 1),
+    "P_xtheta": (0, 2),
+    "P_yy": (1, 1),
+    "P_ytheta": (1, 2),
+    "P_thetatheta": (2, 2),
 }

@@ -23,8 +23,9 @@ Guarantees (see ``design.md``, "The command line" and "Results contract"):
 Test hook: the environment variable ``SENSECTL_TEST_CRASH`` (read only in :func:`run_task`, in
 the worker process) makes matching tasks kill their worker with ``os._exit(1)``. Its value is
 a comma-separated list of ``planner:seed`` (every attempt) or ``planner:seed:first`` (the first
-attempt only, so the retry succeeds). Set it in the parent's environment before the executor
-starts; spawned workers inherit it. Never set it outside tests.
+attempt only, so the retry succeeds). Set it in the parent's environment before the sweep
+starts: every (re)built process pool hands the parent's current environment to its workers,
+and Dask's local workers inherit it. Never set it outside tests.
 """
 
 from __future__ import annotations
@@ -62,7 +63,8 @@ if TYPE_CHECKING:
 CRASH_ENV = "SENSECTL_TEST_CRASH"
 #: Attempts per task when its worker process dies (the first run plus one retry).
 MAX_ATTEMPTS = 2
-#: Statuses a run can end with; only ``ok`` enters the statistics.
+#: Statuses a run can end with: the simulator's three, plus ``failed`` (no result: an
+#: exception or a dead worker). Only ``ok`` enters the statistics.
 STATUSES = ("ok", "timeout", "diverged", "failed")
 
 Outcome = RunResult | dict[str, Any]
@@ -188,17 +190,40 @@ def run_task(task: Task) -> Outcome:
         return failure_row(task, f"{type(exc).__name__}: {exc}", time.perf_counter() - start)
 
 
-def _watch_parent(parent_pid: int) -> None:
+def _watch_parent(main_pid: int, ppid: int) -> None:
+    """Exit when the sweep's process dies (SIGKILL gives it no chance to end its workers).
+
+    Dead means gone, replaced (pid reuse) or a zombie: a killed parent stays a zombie until
+    its own parent reaps it, and meanwhile a fork-server worker keeps the server alive.
+    """
+    import psutil
+
+    try:
+        main = psutil.Process(main_pid)
+    except psutil.Error:
+        os._exit(1)
     while True:
         time.sleep(1.0)
-        if os.getppid() != parent_pid:
+        if os.getppid() != ppid:  # reparented: our parent (sweep or fork server) died
             os._exit(1)
+        try:
+            if not main.is_running() or main.status() == psutil.STATUS_ZOMBIE:
+                os._exit(1)
+        except psutil.NoSuchProcess:
+            os._exit(1)
+        except psutil.Error:
+            pass
 
 
-def _init_worker(parent_pid: int) -> None:
-    """Process-pool worker initialiser: leave Ctrl-C to the parent; die with the parent."""
+def _init_worker(main_pid: int, environ: dict[str, str]) -> None:
+    """Process-pool worker initialiser: the parent's environment, Ctrl-C left to the parent,
+    and a watchdog that ends the worker with the sweep's process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+    os.environ.clear()
+    os.environ.update(environ)
+    watchdog = threading.Thread(target=_watch_parent, args=(main_pid, os.getppid()),
+                                daemon=True)
+    watchdog.start()
 
 
 # --- executors --------------------------------------------------------------------------------
@@ -231,17 +256,34 @@ class Executor(Protocol):
         ...
 
 
-class ProcessExecutor:
-    """``ProcessPoolExecutor`` on a ``spawn`` context (fresh interpreters: no inherited state).
+#: Modules the fork server imports once, so that its forked workers start warm.
+FORKSERVER_PRELOAD = ("sensectl.sweep", "sensectl.simulate")
 
-    ``spawn`` (rather than ``forkserver``) also gives every (re)built pool the parent's
-    *current* environment, which the crash test hook relies on.
+
+def default_start_method() -> str:
+    """``forkserver`` where available (workers fork from a warm server: no per-worker import
+    of numpy/scipy/numba/pandas, seconds each), else ``spawn``. Never ``fork``: the parent may
+    hold threads (rich's refresh thread, Dask's loop)."""
+    return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+
+
+class ProcessExecutor:
+    """``ProcessPoolExecutor`` of ``jobs`` workers on a ``forkserver`` (or ``spawn``) context.
+
+    Workers are started by a fork server that preloaded :data:`FORKSERVER_PRELOAD`; each pool
+    hands its workers the parent's *current* environment (the fork server keeps the one it
+    started with), so environment variables read at run time, such as the crash test hook,
+    behave as with ``spawn``. Variables read at import time (e.g. BLAS thread counts) must be
+    set before the first sweep of a process.
     """
 
-    def __init__(self, jobs: int, context: str = "spawn") -> None:
+    def __init__(self, jobs: int, start_method: str | None = None) -> None:
         self.jobs = jobs
         self.capacity = 2 * jobs
-        self._ctx = mp.get_context(context)
+        method = start_method or default_start_method()
+        self._ctx = mp.get_context(method)
+        if method == "forkserver":
+            self._ctx.set_forkserver_preload(list(FORKSERVER_PRELOAD))
         self._pool = self._new_pool()
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -249,7 +291,7 @@ class ProcessExecutor:
             max_workers=self.jobs,
             mp_context=self._ctx,
             initializer=_init_worker,
-            initargs=(os.getpid(),),
+            initargs=(os.getpid(), dict(os.environ)),
         )
 
     def submit(self, fn: Callable[[Task], Outcome], task: Task) -> Future[Outcome]:
@@ -310,7 +352,8 @@ class DaskExecutor:
         if scheduler is not None:
             self._client = dist.Client(scheduler)
         else:
-            with dask.config.set({"distributed.scheduler.allowed-failures": MAX_ATTEMPTS - 1}):
+            config = {"distributed.scheduler.allowed-failures": MAX_ATTEMPTS - 1}
+            with dask.config.set(config), _sigint_ignored_by_children():
                 self._cluster = dist.LocalCluster(
                     n_workers=jobs,
                     threads_per_worker=1,
@@ -350,6 +393,24 @@ class DaskExecutor:
         if self._cluster is not None:
             with contextlib.suppress(Exception):
                 self._cluster.close()
+
+
+@contextlib.contextmanager
+def _sigint_ignored_by_children() -> Iterator[None]:
+    """Ignore SIGINT while child processes start, so that they inherit "ignored".
+
+    A terminal's Ctrl-C reaches the whole process group; Dask's nannies and workers would each
+    print a KeyboardInterrupt traceback, while the parent shuts them down anyway. (A Ctrl-C
+    during these few seconds of start-up is lost.) Main thread only; elsewhere a no-op.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def make_executor(kind: ExecutorKind, jobs: int, scheduler: str | None = None) -> Executor:
@@ -708,9 +769,10 @@ def check_folder(root: Path, digest: str, layout: Layout, *, force: bool) -> dic
     has_runs = (root / results.RUNS).exists()
     if manifest is None and not has_runs:
         return None
-    if manifest is not None and manifest.get("digest") == digest and manifest.get("layout",
-                                                                                  layout) == layout:
-        return manifest
+    if manifest is not None:
+        same_layout = manifest.get("layout", layout) == layout
+        if manifest.get("digest") == digest and same_layout:
+            return manifest
     if not force:
         if manifest is None:
             what = "runs of an unknown scenario (no manifest.json)"

@@ -36,7 +36,7 @@ def greville(knots: FloatArray, degree: int) -> FloatArray:
     ``gamma(s) = a + (b - a) s`` exactly (linear precision).
     """
     n_ctrl = len(knots) - degree - 1
-    return np.array([knots[j + 1 : j + degree + 1].mean() for j in range(n_ctrl)])
+    return np.array([knots[j + 1 : j + degree + 1].mean() for j in range(n_ctrl)], dtype=np.float64)
 
 
 def basis_matrix(knots: FloatArray, degree: int, s: FloatArray, nu: int = 0) -> FloatArray:
@@ -69,7 +69,9 @@ def find_span(knots: FloatArray, degree: int, s: float) -> int:
 
 
 @nb.njit(cache=True)
-def basis_derivatives(knots: FloatArray, degree: int, s: float, n_der: int) -> tuple[int, FloatArray]:
+def basis_derivatives(
+    knots: FloatArray, degree: int, s: float, n_der: int
+) -> tuple[int, FloatArray]:
     """Non-zero basis functions and their s-derivatives at ``s`` (NURBS Book A2.3).
 
     Returns
@@ -145,10 +147,12 @@ def dense_basis(knots: FloatArray, degree: int, s: FloatArray, n_der: int) -> Fl
     return out
 
 
-def evaluate(ctrl: FloatArray, knots: FloatArray, degree: int, s: FloatArray, nu: int = 0) -> FloatArray:
+def evaluate(
+    ctrl: FloatArray, knots: FloatArray, degree: int, s: FloatArray, nu: int = 0
+) -> FloatArray:
     """Path points (or s-derivatives) gamma^(nu)(s) = B_s^(nu)(s) x_c, shape (len(s), 2).
 
     ``ctrl`` has shape (N, 2): rows are control points (x_j, y_j).
     """
     s = np.atleast_1d(np.asarray(s, dtype=float))
-    return dense_basis(knots, degree, s, nu)[nu] @ ctrl
+    return np.asarray(dense_basis(knots, degree, s, nu)[nu] @ ctrl, dtype=np.float64)

@@ -59,7 +59,7 @@ class PathModel:
 def rk4_nodes(s_t: float, n_steps: int) -> tuple[FloatArray, float]:
     """All RK4 evaluation points on [s_t, 1] (nodes and midpoints), shape (2 n + 1,), and h."""
     h = (1.0 - s_t) / n_steps
-    return s_t + 0.5 * h * np.arange(2 * n_steps + 1), h
+    return np.asarray(s_t + 0.5 * h * np.arange(2 * n_steps + 1), dtype=np.float64), h
 
 
 def _tangents(basis: FloatArray) -> FloatArray:
@@ -76,7 +76,9 @@ def path_samples(
 ) -> tuple[list[FloatArray], list[FloatArray]]:
     """gamma^(k)(s) (n_pts, 2) and their parameter tangents (n_pts, 2N, 2) for k = 0..n_der."""
     basis = bspline.dense_basis(knots, degree, np.asarray(s, dtype=float), n_der)
-    return [basis[k] @ ctrl for k in range(n_der + 1)], [_tangents(basis[k]) for k in range(n_der + 1)]
+    return [basis[k] @ ctrl for k in range(n_der + 1)], [
+        _tangents(basis[k]) for k in range(n_der + 1)
+    ]
 
 
 # --------------------------------------------------------------------------------------------
@@ -241,7 +243,9 @@ def cre_information_ivp(
         (g, gd), _ = path_samples(ctrl, knots, degree, np.array([s]), 1)
         return riccati_rhs(y.reshape(3, 3), g[0], gd[0], model).ravel()
 
-    sol = solve_ivp(rhs, (s_t, 1.0), np.asarray(Y_t, float).ravel(), method="Radau", rtol=rtol, atol=atol)
+    sol = solve_ivp(
+        rhs, (s_t, 1.0), np.asarray(Y_t, float).ravel(), method="Radau", rtol=rtol, atol=atol
+    )
     Y = sol.y[:, -1].reshape(3, 3)
     return np.asarray(0.5 * (Y + Y.T))
 
@@ -283,9 +287,8 @@ def observability_gramian(
         fS = A @ Si
         fdS = Ad @ Si + A @ dSi
         fG = c * Si.T @ HRH @ Si
-        fdG = (
-            cdot[:, None, None] * (Si.T @ HRH @ Si)
-            + c * (SdT @ HRH @ Si + Si.T @ HRHd @ Si + Si.T @ HRH @ dSi)
+        fdG = cdot[:, None, None] * (Si.T @ HRH @ Si) + c * (
+            SdT @ HRH @ Si + Si.T @ HRHd @ Si + Si.T @ HRH @ dSi
         )
         return fS, fdS, fG, fdG
 
@@ -354,9 +357,7 @@ def quadrature(knots: FloatArray, s_t: float, nodes_per_span: int) -> tuple[Floa
     return np.concatenate(nodes), np.concatenate(weights)
 
 
-def energy_density(
-    gd: FloatArray, gdd: FloatArray, T_inv: FloatArray, M: FloatArray
-) -> FloatArray:
+def energy_density(gd: FloatArray, gdd: FloatArray, T_inv: FloatArray, M: FloatArray) -> FloatArray:
     """e(s) = sqrt(u^T M u) dt/ds at constant speed, shape (n_pts,).
 
     With n = |gamma'| and chi = (x'y'' - y'x'')/n^2 (so that curvature = chi / n), the wheel speeds
@@ -400,7 +401,9 @@ def energy(
     return float(w @ e), w @ edot
 
 
-def regularity_density(delta: FloatArray, delta_min: float, delta_max: float) -> tuple[FloatArray, FloatArray]:
+def regularity_density(
+    delta: FloatArray, delta_min: float, delta_max: float
+) -> tuple[FloatArray, FloatArray]:
     """The repulsive potential of Sec. IV-B and its derivative in delta.
 
     U(delta) = cot d + d - pi/2, d = (pi/2)(delta - delta_min)/(delta_max - delta_min), for

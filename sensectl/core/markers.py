@@ -1,6 +1,6 @@
 """Squared-distance sensor to fixed markers (eq. 20, generalised to m markers).
 
-    h_i(q) = (x - m_i,x)^2 + (y - m_i,y)^2,   H_i = dh_i/dq = [2 (x - m_i,x), 2 (y - m_i,y), 0].
+h_i(q) = (x - m_i,x)^2 + (y - m_i,y)^2,   H_i = dh_i/dq = [2 (x - m_i,x), 2 (y - m_i,y), 0].
 """
 
 from __future__ import annotations

@@ -67,9 +67,11 @@ class RecordingError(Exception):
 def write_recordings(result: RunResult, run_dir: Path, metadata: Mapping[str, str]) -> list[Path]:
     """Write ``run_dir/recording.rrd`` and ``run_dir/recording.mcap``, each atomically.
 
-    Each file is first written completely to a temporary file in ``run_dir`` and then renamed
-    over its final name (``os.replace``), so a reader never sees a partial recording and a
-    failure part-way leaves no new file (and no temporary one) behind.
+    Each file is first written completely to a temporary file in ``run_dir``, fsynced, and
+    renamed over its final name (``os.replace``): a reader never sees a partial recording, and
+    a failure while writing a file leaves that file as it was (absent, or the previous one) and
+    no temporary file behind. The Rerun file is written first; if the MCAP one then fails, the
+    new ``.rrd`` stays (it is complete) and the exception propagates.
 
     Parameters
     ----------

@@ -8,25 +8,29 @@ Topics
 ------
 ``/truth/pose``      ``foxglove.PoseInFrame``, every step: true position, yaw as a quaternion
 ``/estimate/pose``   ``foxglove.PoseInFrame``, every step: the EKF estimate
-``/metrics``         JSON (``jsonschema``), every step, for the Plot panel: ``step``, ``t``, ``s``,
+``/metrics``         JSON (``jsonschema``), every step, for the Plot panel: ``step``, ``t``,
                      ``info_lambda_min``, ``info_lambda_max`` (consistent P^-1),
-                     ``filter_info_lambda_min``, ``filter_info_lambda_max``,
-                     ``actual_cov_lambda_max``, ``err_x``, ``err_y``, ``err_theta`` (estimate -
-                     truth, angle wrapped), ``energy``, ``energy_budget``, and from the latest
-                     planner update at or before the step ``plan_t``, ``pred_lambda_min``,
-                     ``pred_lambda_max``, ``cost``, ``energy_left``; non-finite -> null
+                     ``filter_info_lambda_min``, ``filter_info_lambda_max``, ``err_x``,
+                     ``err_y``, ``err_theta`` (estimate - truth, angle wrapped), ``energy``,
+                     ``energy_budget``, and from the latest planner update at or before the
+                     step ``pred_lambda_min``, ``pred_lambda_max``, ``cost``; non-finite -> null
 ``/map``             ``foxglove.SceneUpdate``, once at t0, entities that never expire:
                      ``markers`` (spheres + labels), ``path/initial``, ``path/preplanned``,
                      ``path/final``, ``trajectory/truth`` and ``trajectory/estimate`` (whole run)
 ``/scene``           ``foxglove.SceneUpdate``, at ~``SCENE_RATE`` Hz (and at the last step):
                      ``estimate/covariance`` (closed 3-sigma ellipse), ``plan/spline`` (the latest
                      planned path), ``plan/control_points`` (spheres + control polygon)
+``/tf``              ``foxglove.FrameTransforms``, with ``/scene``: frames ``robot`` (truth) and
+                     ``robot_estimate`` in ``world`` (for the 3D panel's follow mode and axes)
 
-A metadata record named ``sensectl`` holds scenario, planner, seed, status, version.
+A metadata record named ``sensectl`` holds scenario, planner, seed, status, version (and any
+other key the caller passes, e.g. a sweep point's parameters).
 
-Cost: repeated ``Point3`` fields (the bulk of ``/scene``) are encoded for all updates at once
-with numpy in protobuf's wire format and parsed by protobuf itself (``MergeFromString``); only
-the few small messages per update are built as objects.
+Cost (the file must be cheap next to the run it records): repeated ``Point3`` fields, the bulk
+of ``/scene``, are encoded for all updates at once with numpy in protobuf's wire format and
+parsed by protobuf itself (``MergeFromString``); the per-step messages refill one message object
+(poses) or one text template (metrics). What remains is the mcap writer's own ~5 us per message
+and float formatting (~1 us per JSON value), hence few JSON fields and ``/scene`` at 10 Hz.
 """
 
 from __future__ import annotations
@@ -34,11 +38,13 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
@@ -72,11 +78,12 @@ FloatArray = NDArray[np.float64]
 FRAME = "world"
 #: Target rate [Hz] of ``/scene`` updates (poses and metrics stay at every step).
 SCENE_RATE = 10.0
-TOPICS = ("/truth/pose", "/estimate/pose", "/metrics", "/map", "/scene")
-#: Plan columns repeated in ``/metrics`` (``t`` as ``plan_t``).
-#: LZ4: ~3x faster to write than zstd here, for a ~1.5x larger file; Foxglove reads both.
-COMPRESSION = CompressionType.LZ4
-PLAN_FIELDS = ("t", "pred_lambda_min", "pred_lambda_max", "cost", "energy_left")
+TOPICS = ("/truth/pose", "/estimate/pose", "/metrics", "/map", "/scene", "/tf")
+#: Chunk compression. zstd: ~30 % smaller than LZ4 for ~3 ms more per 1100 steps.
+COMPRESSION = CompressionType.ZSTD
+#: Plan columns repeated in ``/metrics`` (each value costs ~1 us to format: keep this short;
+#: every column is in ``plan.parquet``).
+PLAN_FIELDS = ("pred_lambda_min", "pred_lambda_max", "cost")
 
 _TRUTH_FAINT = Color(r=0.18, g=0.63, b=0.26, a=0.6)
 _ESTIMATE_FAINT = Color(r=0.12, g=0.47, b=0.71, a=0.6)
@@ -112,12 +119,27 @@ def write_mcap(result: RunResult, path: Path, metadata: Mapping[str, str]) -> No
 # --- writing ---------------------------------------------------------------------------------
 
 
-class _Channels:
-    """Schema and channel registration on first use, one channel per topic."""
+class _Stream:
+    """Channels registered on first use (one per topic) and messages buffered until ``write``.
+
+    Messages are produced topic by topic; ``write`` adds them to the file in log-time order
+    (stable: at equal times, in the order produced), so chunks cover disjoint time ranges and
+    a player streams the file front to back.
+    """
 
     def __init__(self, writer: Writer) -> None:
         self.writer = writer
         self.ids: dict[str, int] = {}
+        self.messages: list[tuple[int, int, bytes, int]] = []  # (log_time, channel, data, seq)
+
+    def add(self, channel: int, log_time: int, data: bytes, sequence: int) -> None:
+        self.messages.append((log_time, channel, data, sequence))
+
+    def write(self) -> None:
+        add = self.writer.add_message
+        for log_time, channel, data, sequence in sorted(self.messages, key=itemgetter(0)):
+            add(channel, log_time, data, log_time, sequence)
+        self.messages.clear()
 
     def protobuf(self, topic: str, message_type: type[Message]) -> int:
         if topic not in self.ids:
@@ -140,15 +162,15 @@ class _Channels:
 
 
 def _write_run(writer: Writer, result: RunResult) -> None:
+    """Every topic of one run, then the messages in log-time order."""
     ts = result.timeseries
     t_ns = time_ns(ts["t"])
-    channels = _Channels(writer)
-    # Messages are added in time order per topic; the MCAP index orders them across topics.
-    _write_static_map(writer, channels, result, int(t_ns[0]))
+    out = _Stream(writer)
+    _write_static_map(out, result, int(t_ns[0]) if len(t_ns) else 0)
     for topic, prefix in (("/truth/pose", ""), ("/estimate/pose", "_hat")):
         _write_poses(
-            writer,
-            channels.protobuf(topic, PoseInFrame),
+            out,
+            out.protobuf(topic, PoseInFrame),
             t_ns,
             ts["x" + prefix],
             ts["y" + prefix],
@@ -157,17 +179,18 @@ def _write_run(writer: Writer, result: RunResult) -> None:
 
     fields = _metrics(result)
     _write_json_rows(
-        writer,
-        channels.json("/metrics", "sensectl.Metrics", list(fields), ["step"]),
+        out,
+        out.json("/metrics", "sensectl.Metrics", list(fields), ["step"]),
         t_ns,
         "step",
         fields,
     )
-    _write_scene(writer, channels.protobuf("/scene", SceneUpdate), result, t_ns)
+    _write_scene(out, result, t_ns)
+    out.write()
 
 
 def _write_poses(
-    writer: Writer,
+    out: _Stream,
     channel: int,
     t_ns: NDArray[np.int64],
     x: FloatArray,
@@ -189,20 +212,19 @@ def _write_poses(
     for seq, (ns, px, py, qz, qw) in enumerate(rows):
         stamp.seconds, stamp.nanos = divmod(ns, 1_000_000_000)
         pos.x, pos.y, quat.z, quat.w = px, py, qz, qw
-        writer.add_message(channel, ns, msg.SerializeToString(), ns, seq)
+        out.add(channel, ns, msg.SerializeToString(), seq)
 
 
 def _metrics(result: RunResult) -> dict[str, FloatArray]:
     """The ``/metrics`` fields, each of shape (n,): see the module docstring."""
     ts, plan = result.timeseries, result.plan
     t = np.asarray(ts["t"], dtype=np.float64)
-    out: dict[str, FloatArray] = {"t": t, "s": np.asarray(ts["s"], dtype=np.float64)}
+    out: dict[str, FloatArray] = {"t": t}
     for key in (
         "info_lambda_min",
         "info_lambda_max",
         "filter_info_lambda_min",
         "filter_info_lambda_max",
-        "actual_cov_lambda_max",
     ):
         out[key] = np.asarray(ts[key], dtype=np.float64)
     out["err_x"] = np.asarray(ts["x_hat"] - ts["x"], dtype=np.float64)
@@ -216,7 +238,7 @@ def _metrics(result: RunResult) -> dict[str, FloatArray]:
     for key in PLAN_FIELDS:
         values = np.asarray(plan[key], dtype=np.float64)
         latest = values[np.clip(row, 0, None)] if len(values) else np.full(len(t), np.nan)
-        out["plan_t" if key == "t" else key] = np.where(row >= 0, latest, np.nan)
+        out[key] = np.where(row >= 0, latest, np.nan)
     return out
 
 
@@ -238,7 +260,7 @@ def _json_column(values: FloatArray) -> list[str]:
 
 
 def _write_json_rows(
-    writer: Writer,
+    out: _Stream,
     channel: int,
     t_ns: NDArray[np.int64],
     counter: str,
@@ -248,10 +270,10 @@ def _write_json_rows(
     template = "{" + f'"{counter}": %d' + "".join(f', "{k}": %s' for k in columns) + "}"
     texts = [_json_column(v) for v in columns.values()]
     for i, (ns, *row) in enumerate(zip(t_ns.tolist(), *texts, strict=True)):
-        writer.add_message(channel, ns, (template % (i, *row)).encode(), ns, i)
+        out.add(channel, ns, (template % (i, *row)).encode(), i)
 
 
-def _write_static_map(writer: Writer, channels: _Channels, result: RunResult, t0_ns: int) -> None:
+def _write_static_map(out: _Stream, result: RunResult, t0_ns: int) -> None:
     """``/map``: what does not change (markers, the three reference paths, both trajectories)."""
     ts = result.timeseries
     stamp_s, stamp_n = divmod(t0_ns, 1_000_000_000)
@@ -279,31 +301,30 @@ def _write_static_map(writer: Writer, channels: _Channels, result: RunResult, t0
         ("path/final", result.final_ctrl, _PLAN),
     ):
         entity = SceneEntity(frame_id=FRAME, id=name)
-        _add_line(entity, sample_splines(result.knots, result.degree, ctrl), color, 0.03)
+        _add_line(entity, color, 0.03, sample_splines(result.knots, result.degree, ctrl))
         entities.append(entity)
     for name, xs, ys, color in (
         ("trajectory/truth", ts["x"], ts["y"], _TRUTH_FAINT),
         ("trajectory/estimate", ts["x_hat"], ts["y_hat"], _ESTIMATE_FAINT),
     ):
         entity = SceneEntity(frame_id=FRAME, id=name)
-        _add_line(entity, np.column_stack([xs, ys]), color, 0.02)
+        _add_line(entity, color, 0.02, np.column_stack([xs, ys]))
         entities.append(entity)
     for entity in entities:
         entity.timestamp.seconds, entity.timestamp.nanos = stamp_s, stamp_n
     update = SceneUpdate(entities=entities)
-    writer.add_message(
-        channels.protobuf("/map", SceneUpdate), t0_ns, update.SerializeToString(), t0_ns, 0
-    )
+    out.add(out.protobuf("/map", SceneUpdate), t0_ns, update.SerializeToString(), 0)
 
 
-def _write_scene(writer: Writer, channel: int, result: RunResult, t_ns: NDArray[np.int64]) -> None:
-    """``/scene`` at ~SCENE_RATE Hz: covariance ellipse, latest planned spline, control points."""
+def _write_scene(out: _Stream, result: RunResult, t_ns: NDArray[np.int64]) -> None:
+    """At ~SCENE_RATE Hz: ``/scene`` (covariance ellipse, latest planned spline, control points)
+    and ``/tf`` (frames ``robot`` and ``robot_estimate`` in ``world``)."""
     ts, plan = result.timeseries, result.plan
     t = np.asarray(ts["t"], dtype=np.float64)
     n = len(t)
     dt = float(np.median(np.diff(t))) if n > 1 else 1.0
     every = max(1, round(1.0 / (SCENE_RATE * dt)))
-    steps = np.unique(np.append(np.arange(0, n, every), n - 1))
+    steps = np.unique(np.append(np.arange(0, n, every), n - 1)) if n else np.zeros(0, dtype=int)
     # The latest plan row at or before each scene time (preplanning rows all sit at t0).
     t_plan = np.asarray(plan["t"], dtype=np.float64)
     rows = np.clip(np.searchsorted(t_plan, t[steps] + 1e-12, side="right") - 1, 0, None)
@@ -323,28 +344,51 @@ def _write_scene(writer: Writer, channel: int, result: RunResult, t_ns: NDArray[
         poly_bytes = _points_bytes(ctrl)
         ctrl_list = ctrl.tolist()
 
-    sphere_template = SpherePrimitive(
-        pose=_pose(0.0, 0.0), size=Vector3(x=0.16, y=0.16, z=0.16), color=_PLAN
-    )
+    # One message refilled per update: only timestamps, points and sphere positions change.
+    update = SceneUpdate()
+    lines: list[tuple[LinePrimitive, list[bytes]]] = []
+    cov = update.entities.add(frame_id=FRAME, id="estimate/covariance")
+    lines.append((_add_line(cov, _COVARIANCE, 0.02), ell_bytes))
+    positions: list[Vector3] = []
+    if has_plan:
+        spline = update.entities.add(frame_id=FRAME, id="plan/spline")
+        lines.append((_add_line(spline, _PLAN, 0.04), spline_bytes))
+        points = update.entities.add(frame_id=FRAME, id="plan/control_points")
+        lines.append((_add_line(points, _PLAN_FAINT, 0.015), poly_bytes))
+        for _ in range(ctrl.shape[1]):
+            sphere = points.spheres.add(size=Vector3(x=0.16, y=0.16, z=0.16), color=_PLAN)
+            sphere.pose.orientation.w = 1.0
+            positions.append(sphere.pose.position)
+    stamps = [entity.timestamp for entity in update.entities]
+    tf = FrameTransforms()
+    frames = []
+    for child, sx in (("robot", ""), ("robot_estimate", "_hat")):
+        frame = tf.transforms.add(parent_frame_id=FRAME, child_frame_id=child)
+        half = 0.5 * np.asarray(ts["theta" + sx], dtype=np.float64)[steps]
+        values = np.column_stack(
+            [ts["x" + sx][steps], ts["y" + sx][steps], np.sin(half), np.cos(half)]
+        )
+        frames.append((frame, values.tolist()))
+        stamps.append(frame.timestamp)
+    scene_channel = out.protobuf("/scene", SceneUpdate)
+    tf_channel = out.protobuf("/tf", FrameTransforms)
     for seq, k in enumerate(steps.tolist()):
         ns = int(t_ns[k])
         stamp_s, stamp_n = divmod(ns, 1_000_000_000)
-        cov = SceneEntity(frame_id=FRAME, id="estimate/covariance")
-        _add_line(cov, None, _COVARIANCE, 0.02, LinePrimitive.LINE_STRIP, ell_bytes[seq])
-        entities = [cov]
+        for stamp in stamps:
+            stamp.seconds, stamp.nanos = stamp_s, stamp_n
+        for frame, values in frames:
+            px, py, qz, qw = values[seq]
+            frame.translation.x, frame.translation.y = px, py
+            frame.rotation.z, frame.rotation.w = qz, qw
+        out.add(tf_channel, ns, tf.SerializeToString(), seq)
+        for line, encoded in lines:
+            del line.points[:]
+            line.MergeFromString(encoded[seq])
         if has_plan:
-            spline = SceneEntity(frame_id=FRAME, id="plan/spline")
-            _add_line(spline, None, _PLAN, 0.04, LinePrimitive.LINE_STRIP, spline_bytes[seq])
-            points = SceneEntity(frame_id=FRAME, id="plan/control_points")
-            _add_line(points, None, _PLAN_FAINT, 0.015, LinePrimitive.LINE_STRIP, poly_bytes[seq])
-            for cx, cy in ctrl_list[seq]:
-                sphere = points.spheres.add()
-                sphere.CopyFrom(sphere_template)
-                sphere.pose.position.x, sphere.pose.position.y = cx, cy
-            entities += [spline, points]
-        for entity in entities:
-            entity.timestamp.seconds, entity.timestamp.nanos = stamp_s, stamp_n
-        writer.add_message(channel, ns, SceneUpdate(entities=entities).SerializeToString(), ns, seq)
+            for position, (cx, cy) in zip(positions, ctrl_list[seq], strict=True):
+                position.x, position.y = cx, cy
+        out.add(scene_channel, ns, update.SerializeToString(), seq)
 
 
 # --- protobuf helpers ------------------------------------------------------------------------
@@ -358,20 +402,15 @@ def _pose(x: float, y: float, yaw: float = 0.0) -> Pose:
 
 
 def _add_line(
-    entity: SceneEntity,
-    xy: FloatArray | None,
-    color: Color,
-    thickness: float,
-    kind: int = LinePrimitive.LINE_STRIP,
-    encoded_points: bytes | None = None,
-) -> None:
-    """Append a ``LinePrimitive`` through ``xy`` (shape (k, 2)) or pre-encoded ``points``."""
-    line = entity.lines.add()
-    line.type = kind
-    line.thickness = thickness
+    entity: SceneEntity, color: Color, thickness: float, xy: FloatArray | None = None
+) -> LinePrimitive:
+    """Append a ``LINE_STRIP`` to ``entity``, through ``xy`` (shape (k, 2)) if given."""
+    line: LinePrimitive = entity.lines.add(type=LinePrimitive.LINE_STRIP, thickness=thickness)
     line.color.CopyFrom(color)
     line.pose.orientation.w = 1.0
-    line.MergeFromString(encoded_points if encoded_points is not None else _points_bytes(xy)[0])
+    if xy is not None:
+        line.MergeFromString(_points_bytes(xy)[0])
+    return line
 
 
 def _wire_tag(field_number: int, wire_type: int) -> int:

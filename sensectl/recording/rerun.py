@@ -2,9 +2,10 @@
 
 The only module of sensectl that imports ``rerun``. One explicit
 ``rr.RecordingStream(application_id="sensectl", recording_id=...)`` per file, never ``rr.init``
-or any global/thread-local stream, and columns sent in bulk with ``send_columns`` (one call per
-entity, no per-step Python loop). Two timelines: ``sim_time`` (a duration, simulation seconds)
-and ``step`` (the simulation step index; plan rows carry the step they happened in).
+or any global/thread-local stream, and columns sent in bulk with ``send_columns`` (a few calls
+per entity, in blocks of ``BLOCK_ROWS`` rows; no per-step Python loop). Two timelines:
+``sim_time`` (a duration, simulation seconds) and ``step`` (the simulation step index; plan
+rows carry the step they happened in).
 
 Entity paths
 ------------
@@ -21,13 +22,13 @@ Entity paths
 ``map/plan/spline``               LineStrips2D per plan row: the planned path, 100 samples on [0, 1]
 ``map/plan/control_points``       Points2D per plan row: its control points
 ``map/plan/control_polygon``      LineStrips2D per plan row: the control polygon
-``plots/information/*``           Scalars: lambda_min / lambda_max of the consistent P^-1
-                                  (``lambda_min``, ``lambda_max``), of the filter's
-                                  (``filter_lambda_min``, ``filter_lambda_max``), and the planner's
-                                  prediction (``pred_lambda_min``, per plan row)
+``plots/info_lambda_min/*``       Scalars: lambda_min of P^-1, ``consistent`` and ``filter`` per
+                                  step, ``predicted`` (the planner's) per plan row
+``plots/info_lambda_max/*``       Scalars: the same for lambda_max
 ``plots/error/{x,y,theta}``       Scalars: estimate - truth (theta wrapped)
 ``plots/energy/{spent,budget}``   Scalars: energy spent so far and the budget E_bar
-``plots/planner/cost``            Scalars per plan row (absent when all NaN, e.g. ``random``)
+``plots/planner/cost``            Scalars per plan row (plan-row series that are all NaN, e.g.
+                                  cost and predictions of ``random``, are left out)
 ``metadata``                      TextDocument, static: scenario, planner, seed, version, status
 ``__properties/sensectl``         recording property with the same key-value pairs
 
@@ -88,6 +89,7 @@ _COVARIANCE = (255, 127, 14)
 _PLAN = (148, 103, 189)
 _MARKER = (214, 39, 40)
 _GREY = (150, 150, 150)
+_ERR_X, _ERR_Y, _ERR_THETA = (227, 119, 194), (23, 190, 207), (188, 189, 34)
 
 
 def write_rrd(result: RunResult, path: Path, metadata: Mapping[str, str]) -> None:
@@ -144,7 +146,7 @@ def view(run_dir: Path) -> None:
             f"over SSH forward both, e.g. `ssh -L 9090:localhost:9090 -L 9876:localhost:9876`)."
         )
     exe = _rerun_executable()
-    subprocess.Popen(  # noqa: S603 - fixed executable, the path is an argument, no shell
+    subprocess.Popen(  # no shell: the path is one argument
         [exe, str(path)],
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
@@ -168,7 +170,8 @@ def blueprint(result: RunResult) -> rrb.Blueprint:
     """The layout the file opens with: the map beside a column of time-series plots."""
     x_range, y_range = _map_bounds(result)
     plots = [
-        rrb.TimeSeriesView(origin="plots/information", name="information: eigenvalues of P^-1"),
+        rrb.TimeSeriesView(origin="plots/info_lambda_min", name="λ_min(P⁻¹): information"),
+        rrb.TimeSeriesView(origin="plots/info_lambda_max", name="λ_max(P⁻¹)"),
         rrb.TimeSeriesView(origin="plots/error", name="estimation error (estimate - truth)"),
         rrb.TimeSeriesView(origin="plots/energy", name="energy"),
     ]
@@ -278,7 +281,9 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
     per_step.send_strips("map/estimate/covariance", *_flat(ellipses))
     rec.log(
         "map/estimate/covariance",
-        rr.LineStrips2D.from_fields(colors=_COVARIANCE, radii=0.01, labels="3σ"),
+        rr.LineStrips2D.from_fields(
+            colors=_COVARIANCE, radii=0.01, labels="3σ position covariance", show_labels=False
+        ),
         static=True,
     )
 
@@ -301,39 +306,31 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
     )
 
     # Time series (one list<f64> per row: cheap to read back, sent whole).
-    series: list[tuple[str, str, Any, _Timeline]] = [
-        ("plots/information/lambda_min", "λ_min(P⁻¹) consistent", ts["info_lambda_min"], per_step),
-        ("plots/information/lambda_max", "λ_max(P⁻¹) consistent", ts["info_lambda_max"], per_step),
-        (
-            "plots/information/filter_lambda_min",
-            "λ_min(P⁻¹) filter",
-            ts["filter_info_lambda_min"],
-            per_step,
-        ),
-        (
-            "plots/information/filter_lambda_max",
-            "λ_max(P⁻¹) filter",
-            ts["filter_info_lambda_max"],
-            per_step,
-        ),
-        (
-            "plots/information/pred_lambda_min",
-            "λ_min(P⁻¹) predicted by the planner",
-            plan["pred_lambda_min"],
-            per_update,
-        ),
-        ("plots/error/x", "x̂ − x [m]", ts["x_hat"] - ts["x"], per_step),
-        ("plots/error/y", "ŷ − y [m]", ts["y_hat"] - ts["y"], per_step),
-        ("plots/error/theta", "θ̂ − θ [rad]", wrap_angle(ts["theta_hat"] - ts["theta"]), per_step),
-        ("plots/energy/spent", "energy spent", ts["energy"], per_step),
-        ("plots/energy/budget", "budget Ē", np.full(n, float(result.energy_budget)), per_step),
-    ]
+    err_theta = wrap_angle(ts["theta_hat"] - ts["theta"])
+    series: list[tuple[str, str, tuple[int, int, int], Any, _Timeline]] = []
+    for which in ("min", "max"):
+        series += [
+            (f"plots/info_lambda_{which}/consistent", f"λ_{which}(P⁻¹) consistent", _TRUTH,
+             ts[f"info_lambda_{which}"], per_step),
+            (f"plots/info_lambda_{which}/filter", f"λ_{which}(P⁻¹) filter", _ESTIMATE,
+             ts[f"filter_info_lambda_{which}"], per_step),
+            (f"plots/info_lambda_{which}/predicted", f"λ_{which} predicted by the planner", _PLAN,
+             plan[f"pred_lambda_{which}"], per_update),
+        ]  # fmt: skip
+    series += [
+        ("plots/error/x", "x̂ − x [m]", _ERR_X, ts["x_hat"] - ts["x"], per_step),
+        ("plots/error/y", "ŷ − y [m]", _ERR_Y, ts["y_hat"] - ts["y"], per_step),
+        ("plots/error/theta", "θ̂ − θ [rad]", _ERR_THETA, err_theta, per_step),
+        ("plots/energy/spent", "energy spent", _COVARIANCE, ts["energy"], per_step),
+        ("plots/energy/budget", "budget Ē", _GREY, np.full(n, float(result.energy_budget)),
+         per_step),
+    ]  # fmt: skip
     if _has_cost(result):
-        series.append(("plots/planner/cost", "planner cost", plan["cost"], per_update))
-    for entity, name, values, timeline in series:
+        series.append(("plots/planner/cost", "planner cost", _PLAN, plan["cost"], per_update))
+    for entity, name, color, values, timeline in series:
         values = np.asarray(values, dtype=np.float64)
         if timeline is per_update and not np.isfinite(values).any():
-            continue  # e.g. pred_lambda_min of the random planner
+            continue  # e.g. the predictions of the random planner
         rec.send_columns(
             entity,
             indexes=[
@@ -342,7 +339,7 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
             ],
             columns=rr.Scalars.columns(scalars=values),
         )
-        rec.log(entity, rr.SeriesLines(names=name), static=True)
+        rec.log(entity, rr.SeriesLines(names=name, colors=color), static=True)
 
 
 def _log_metadata(rec: rr.RecordingStream, meta: Mapping[str, str]) -> None:
@@ -380,6 +377,7 @@ def _log_static_map(rec: rr.RecordingStream, result: RunResult) -> None:
                 radii=0.012,
                 colors=color,
                 labels=f"{name} path",
+                show_labels=False,  # shown on hover
             ),
             static=True,
         )

@@ -99,15 +99,16 @@ def _with_values(scenario: Mapping[str, Any], values: Mapping[str, Any]) -> dict
     return out
 
 
-def _diag(value: Any, scale: Any) -> tuple[float, ...] | None:
-    """``scale * diag(value)`` as a tuple (value: a list of intensities or a square matrix)."""
+def _numbers(value: Any, scale: Any) -> tuple[float, ...] | None:
+    """``scale * value`` as a tuple of floats (a scalar, a list, or the diagonal of a diagonal
+    matrix); None when ``value`` is not numeric (or a matrix is not diagonal)."""
     try:
         arr = np.asarray(value, dtype=float)
         factor = 1.0 if scale is None else float(scale)
     except (TypeError, ValueError):
         return None
     if arr.ndim == 2 and arr.shape[0] == arr.shape[1]:
-        if not np.allclose(arr, np.diag(np.diag(arr))):
+        if np.count_nonzero(arr - np.diag(np.diag(arr))):
             return None
         arr = np.diag(arr)
     return tuple(float(v) for v in factor * np.atleast_1d(arr))
@@ -116,14 +117,14 @@ def _diag(value: Any, scale: Any) -> tuple[float, ...] | None:
 def is_table1_like(scenario: Mapping[str, Any]) -> bool:
     """True when a resolved scenario has the paper's Table I set-up (see :data:`TABLE1_SETUP`)."""
     found = {
-        "initial.state": _diag(_get(scenario, "initial.state"), None),
-        "initial.estimate": _diag(_get(scenario, "initial.estimate"), None),
-        "initial.covariance": _diag(_get(scenario, "initial.covariance"), None),
-        "R": _diag(_get(scenario, "markers.noise"), _get(scenario, "markers.scale")),
-        "V": _diag(_get(scenario, "actuation.noise"), _get(scenario, "actuation.scale")),
-        "path.control_points": _diag(_get(scenario, "path.control_points"), None),
-        "path.degree": _diag(_get(scenario, "path.degree"), None),
-        "path.energy": _diag(_get(scenario, "path.energy"), None),
+        "initial.state": _numbers(_get(scenario, "initial.state"), None),
+        "initial.estimate": _numbers(_get(scenario, "initial.estimate"), None),
+        "initial.covariance": _numbers(_get(scenario, "initial.covariance"), None),
+        "R": _numbers(_get(scenario, "markers.noise"), _get(scenario, "markers.scale")),
+        "V": _numbers(_get(scenario, "actuation.noise"), _get(scenario, "actuation.scale")),
+        "path.control_points": _numbers(_get(scenario, "path.control_points"), None),
+        "path.degree": _numbers(_get(scenario, "path.degree"), None),
+        "path.energy": _numbers(_get(scenario, "path.energy"), None),
     }
     if (_get(scenario, "path.initial") or TABLE1_INITIAL_GUESS) != TABLE1_INITIAL_GUESS:
         return False
@@ -372,7 +373,10 @@ def build_report(results_dir: Path, fmt: str = "md", *, seed: int = 0) -> Report
     root = Path(results_dir)
     res = _load(root)
     target = root / results.REPORT
-    work = Path(tempfile.mkdtemp(prefix=".report-", dir=root))
+    try:
+        work = Path(tempfile.mkdtemp(prefix=".report-", dir=root))
+    except OSError as exc:
+        raise ReportError(f"cannot write a report into {root}: {exc}") from exc
     try:
         os.chmod(work, root.stat().st_mode & 0o777)  # mkdtemp's 0700 would stick after the swap
         report = analyse(res, work, seed)

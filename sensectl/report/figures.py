@@ -37,6 +37,8 @@ PLANNER_STYLES = ("-", "--", "-.")
 LOG_Y_SPAN = 100.0
 #: A parameter axis becomes logarithmic when its positive values span more than this ratio.
 LOG_X_SPAN = 10.0
+#: Curves within this relative tolerance of one already drawn are not drawn again.
+SAME_CURVE_RTOL = 1e-9
 #: Points along an evaluated B-spline.
 SPLINE_SAMPLES = 300
 #: Half-width of the jitter of individual runs in the box plots (box width is 0.5).
@@ -113,10 +115,10 @@ def plan_splines(plan: pd.DataFrame) -> dict[str, FloatArray]:
     moving = np.flatnonzero(t > 0.0)
     if moving.size:
         start = control_points(plan.iloc[int(moving[0])])
-        if not np.allclose(start, out["initial"]):
+        if not np.allclose(start, out["initial"], rtol=SAME_CURVE_RTOL, atol=0.0):
             out["start"] = start
     final = control_points(plan.iloc[-1])
-    if not any(np.allclose(final, c) for c in out.values()):
+    if not any(np.allclose(final, c, rtol=SAME_CURVE_RTOL, atol=0.0) for c in out.values()):
         out["final"] = final
     return out
 
@@ -196,7 +198,7 @@ def fig1(
             lam_ax.plot(t, lam, color=color, ls=style, lw=1.4, label=f"{trace.planner}")
             if "filter_info_lambda_min" in ts:
                 filt = ts["filter_info_lambda_min"].to_numpy(float)
-                if not np.allclose(filt, lam, equal_nan=True):
+                if not np.allclose(filt, lam, rtol=SAME_CURVE_RTOL, atol=0.0, equal_nan=True):
                     lam_ax.plot(t, filt, color=color, ls=":", lw=1.0,
                                 label=f"{trace.planner} (filter's own P)")
         if traces:
@@ -310,8 +312,9 @@ def trend_figure(
             values = np.array(list(position.values()), dtype=float)
             if numeric and _wide(values, LOG_X_SPAN):
                 ax.set_xscale("log")
-            if not numeric:
-                ax.set_xticks(values, [str(v) for v in levels])
+                ax.minorticks_off()
+            # ticks at the grid's own values
+            ax.set_xticks(values, [f"{v:.4g}" if numeric else str(v) for v in levels])
             y = finite(sub[metric]) if metric in sub else np.empty(0)
             if _wide(y, LOG_Y_SPAN):
                 ax.set_yscale("log")

@@ -258,16 +258,21 @@ def _grid_overview(data: ReportData, metric: str) -> Table:
                 rec = r.iloc[0]
                 cells.append(f"{num(rec['median_diff'])} ({pval(rec['ranksum_p_holm'])})")
         rows.append(tuple(cells))
-    return Table(header, tuple(rows), METRIC_LABELS[metric])
+    return Table(header, tuple(rows))
 
 
 # ---------------------------------------------------------------------------------------------
 # The document
 
 
+def _plain(value: Any) -> str:
+    """A scalar as written (full precision): strings bare, others as JSON (null, true, 0.1)."""
+    return value if isinstance(value, str) else json.dumps(jsonable(value))
+
+
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
-    """Dotted ``(key, value)`` rows of a nested mapping; lists of scalars joined by spaces,
-    other lists as compact JSON."""
+    """Dotted ``(key, value)`` rows of a nested mapping, values at full precision (lists of
+    scalars joined by spaces, other lists as compact JSON)."""
     rows: list[tuple[str, str]] = []
     for key, value in tree.items():
         name = f"{prefix}{key}"
@@ -275,11 +280,11 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
             rows.extend(flatten(value, f"{name}."))
         elif isinstance(value, list | tuple):
             if all(not isinstance(v, Mapping | list | tuple) for v in value):
-                rows.append((name, " ".join(num(v) for v in value)))
+                rows.append((name, " ".join(_plain(v) for v in value)))
             else:
                 rows.append((name, json.dumps(jsonable(value), separators=(",", ":"))))
         else:
-            rows.append((name, num(value)))
+            rows.append((name, _plain(value)))
     return rows
 
 
@@ -422,7 +427,9 @@ def document(data: ReportData) -> list[Block]:
             "The paper conjectures that OG degrades as the actuation noise grows. Per grid "
             "point: each planner's median, and per pair the median difference with its "
             "Holm-adjusted rank-sum p in brackets."))
-        blocks.extend(_grid_overview(data, m) for m in HEADLINE_METRICS)
+        for metric in HEADLINE_METRICS:
+            blocks.append(Heading(METRIC_LABELS[metric], 3))
+            blocks.append(_grid_overview(data, metric))
         blocks.extend(Image(f.path, f.caption) for f in data.trends)
     for section in data.sections:
         blocks.extend(_section_blocks(section, 2))

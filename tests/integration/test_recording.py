@@ -74,6 +74,7 @@ def synthetic_result(
     decay = np.exp(-t / 3.0)[:, None]
     est = np.column_stack([xy, theta]) + decay * np.array([-0.4, -0.5, -0.3])
     est += rng.normal(0.0, 0.01, est.shape)
+    est[n_steps // 2 :, 2] += 2.0 * np.pi  # an estimate that wound once more: same heading
 
     p_diag = 0.16 * decay + 0.01
     cov = np.zeros((n_steps, 3, 3))
@@ -143,8 +144,10 @@ def synthetic_result(
         plan[key] = ts[key][step_of]
     plan["pred_lambda_min"] = 1.5 * info[step_of, 0]
     plan["pred_lambda_max"] = 1.5 * info[step_of, -1]
-    cost = -np.log(plan["pred_lambda_min"])
-    plan["cost"] = np.full(rows, np.nan) if planner == "random" else cost
+    plan["cost"] = -np.log(plan["pred_lambda_min"])
+    if planner == "random":  # no prediction, no cost (design.md)
+        for key in ("pred_lambda_min", "pred_lambda_max", "cost"):
+            plan[key] = np.full(rows, np.nan)
     plan["energy_left"] = 15.0 - energy[step_of]
     assert tuple(plan) == plan_columns(n_ctrl)
 
@@ -165,7 +168,7 @@ def synthetic_result(
         theta_hat=float(est[-1, 2]),
         err_x=float(err[0]),
         err_y=float(err[1]),
-        err_theta=float(err[2]),
+        err_theta=float((err[2] + np.pi) % (2 * np.pi) - np.pi),
         iterations=rows,
         wall_s=0.3,
         ms_per_iteration=0.3,
@@ -219,12 +222,13 @@ def _read_rrd(path: Path, blueprint: bool = False) -> dict[str, list[Any]]:
 
 
 def _column(batches: list[Any], name: str) -> list[Any]:
-    """The values of one column over the temporal chunks of an entity, in time order."""
+    """The values of one column over the temporal chunks of an entity, in logging order."""
     import pyarrow as pa
 
     rows = [b for b in batches if name in b.column_names and "sim_time" in b.column_names]
     assert rows, f"no temporal column {name}"
-    table = pa.Table.from_batches(rows).sort_by("sim_time")
+    # Row ids (TUIDs) increase in logging order, also among rows at the same time.
+    table = pa.Table.from_batches(rows).sort_by("rerun.controls.RowId")
     return table.column(name).to_pylist()
 
 
@@ -260,11 +264,12 @@ def test_rrd_entities_timelines_and_values(run_dir: Path, result: RunResult) -> 
         "/map/plan/spline",
         "/map/plan/control_points",
         "/map/plan/control_polygon",
-        "/plots/information/lambda_min",
-        "/plots/information/lambda_max",
-        "/plots/information/filter_lambda_min",
-        "/plots/information/filter_lambda_max",
-        "/plots/information/pred_lambda_min",
+        "/plots/info_lambda_min/consistent",
+        "/plots/info_lambda_min/filter",
+        "/plots/info_lambda_min/predicted",
+        "/plots/info_lambda_max/consistent",
+        "/plots/info_lambda_max/filter",
+        "/plots/info_lambda_max/predicted",
         "/plots/error/x",
         "/plots/error/y",
         "/plots/error/theta",
@@ -275,26 +280,24 @@ def test_rrd_entities_timelines_and_values(run_dir: Path, result: RunResult) -> 
         "/__properties/sensectl",
     }
     assert expected <= set(data), sorted(expected - set(data))
-    # Bulk columns: a few chunks per entity (blocks of BLOCK_ROWS rows), never one per step.
-    from sensectl.recording.rerun import BLOCK_ROWS
-
+    # Bulk columns: a few chunks per entity (blocks of rows), never one per step or so.
     most_rows = max(len(result.timeseries["t"]), len(result.plan["t"]))
-    limit = -(-most_rows // BLOCK_ROWS) + 1  # + the static style chunk
+    limit = -(-most_rows // 100) + 1  # + the static style chunk
     assert max(len(v) for k, v in data.items() if k.startswith(("/map", "/plots"))) <= limit
 
     ts, plan = result.timeseries, result.plan
     n, rows = len(ts["t"]), len(plan["t"])
-    t_ns = _time_ns(data["/plots/information/lambda_min"])
+    t_ns = _time_ns(data["/plots/info_lambda_min/consistent"])
     assert t_ns[0] == 0
     assert abs(int(t_ns[-1]) - int(_ns(ts["t"][-1]))) <= ATOL_NS  # span = the run's duration
     np.testing.assert_allclose(t_ns, _ns(ts["t"]), atol=ATOL_NS, rtol=0)
-    steps = _column(data["/plots/information/lambda_min"], "step")
+    steps = _column(data["/plots/info_lambda_min/consistent"], "step")
     assert steps == list(range(n))
 
     scalars = "Scalars:scalars"
-    lam = np.array(_column(data["/plots/information/lambda_min"], scalars))[:, 0]
+    lam = np.array(_column(data["/plots/info_lambda_min/consistent"], scalars))[:, 0]
     np.testing.assert_allclose(lam, ts["info_lambda_min"], rtol=RTOL_F64)
-    lam_f = np.array(_column(data["/plots/information/filter_lambda_max"], scalars))[:, 0]
+    lam_f = np.array(_column(data["/plots/info_lambda_max/filter"], scalars))[:, 0]
     np.testing.assert_allclose(lam_f, ts["filter_info_lambda_max"], rtol=RTOL_F64)
     err_theta = np.array(_column(data["/plots/error/theta"], scalars))[:, 0]
     wrapped = (ts["theta_hat"] - ts["theta"] + np.pi) % (2 * np.pi) - np.pi
@@ -377,12 +380,7 @@ def test_rrd_embeds_blueprint(run_dir: Path) -> None:
 
 
 def test_rerun_cli_verifies_rrd(run_dir: Path) -> None:
-    exe = Path(sys.executable).parent / "rerun"
-    if not exe.is_file():
-        exe_found = shutil.which("rerun")
-        if exe_found is None:
-            pytest.skip("no rerun executable")
-        exe = Path(exe_found)
+    exe = _rerun_cli()
     help_ = subprocess.run([exe, "rrd", "--help"], capture_output=True, text=True, timeout=60)
     if "verify" not in help_.stdout:
         pytest.skip("this rerun CLI has no `rrd verify`")
@@ -393,6 +391,37 @@ def test_rerun_cli_verifies_rrd(run_dir: Path) -> None:
         timeout=60,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def _rerun_cli() -> Path:
+    exe = Path(sys.executable).parent / "rerun"
+    if exe.is_file():
+        return exe
+    found = shutil.which("rerun")
+    if found is None:
+        pytest.skip("no rerun executable")
+    return Path(found)
+
+
+def test_rerun_cli_checks_mcap(run_dir: Path) -> None:
+    """An independent MCAP reader (rerun's, in Rust) finds no structural or timeline issue."""
+    exe = _rerun_cli()
+    help_ = subprocess.run([exe, "mcap", "--help"], capture_output=True, text=True, timeout=60)
+    if "check" not in help_.stdout:
+        pytest.skip("this rerun CLI has no `mcap check`")
+    proc = subprocess.run(
+        [exe, "mcap", "check", run_dir / "recording.mcap"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    from sensectl.recording.mcap import TOPICS
+
+    # Table rows: status, id, chunks, topic, issues.
+    rows = [line.split() for line in proc.stdout.splitlines()]
+    status = {r[3]: r[0] for r in rows if len(r) == 5 and r[3].startswith("/")}
+    assert status == dict.fromkeys(TOPICS, "ok"), proc.stdout
 
 
 # --- MCAP ------------------------------------------------------------------------------------
@@ -419,7 +448,7 @@ def _read_mcap(path: Path) -> tuple[Any, Messages, dict[str, dict[str, str]]]:
                 decoded = None
             messages.setdefault(channel.topic, []).append((message.log_time, decoded))
         # Decode the protobuf topics through the library's decoder.
-        for topic in ("/truth/pose", "/estimate/pose", "/map", "/scene"):
+        for topic in ("/truth/pose", "/estimate/pose", "/map", "/scene", "/tf"):
             messages[topic] = [
                 (msg.log_time, dec)
                 for _s, _c, msg, dec in reader.iter_decoded_messages(
@@ -445,6 +474,7 @@ def test_mcap_topics_counts_span_and_poses(run_dir: Path, result: RunResult) -> 
         "/metrics": ("json", "sensectl.Metrics"),
         "/map": ("protobuf", "foxglove.SceneUpdate"),
         "/scene": ("protobuf", "foxglove.SceneUpdate"),
+        "/tf": ("protobuf", "foxglove.FrameTransforms"),
     }
     every = round(1.0 / (SCENE_RATE * 0.02))
     n_scene = len(np.unique(np.append(np.arange(0, n, every), n - 1)))
@@ -455,7 +485,12 @@ def test_mcap_topics_counts_span_and_poses(run_dir: Path, result: RunResult) -> 
         "/metrics": n,
         "/map": 1,
         "/scene": n_scene,
+        "/tf": n_scene,
     }
+    # Written in log-time order: chunks cover disjoint time ranges (players stream front to back).
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.message_start_time)
+    ends, starts = [c.message_end_time for c in chunks], [c.message_start_time for c in chunks]
+    assert all(end <= start for end, start in zip(ends[:-1], starts[1:], strict=True))
     stats = summary.statistics
     assert stats.message_start_time == 0
     assert abs(stats.message_end_time - int(_ns(ts["t"][-1]))) <= ATOL_NS
@@ -527,10 +562,24 @@ def test_mcap_metrics_and_scene(run_dir: Path, result: RunResult) -> None:
     )
 
     n_ctrl = result.final_ctrl.shape[0]
-    for log_time, update in messages["/scene"][:: max(1, len(messages["/scene"]) // 5)]:
+    assert [t for t, _ in messages["/tf"]] == [t for t, _ in messages["/scene"]]
+    every = max(1, len(messages["/scene"]) // 5)
+    for (log_time, update), (_, tf) in zip(
+        messages["/scene"][::every], messages["/tf"][::every], strict=True
+    ):
         entities = {e.id: e for e in update.entities}
         assert set(entities) == {"estimate/covariance", "plan/spline", "plan/control_points"}
         i = int(np.argmin(np.abs(_ns(ts["t"]) - log_time)))
+        frames = {f.child_frame_id: f for f in tf.transforms}
+        assert {f.parent_frame_id for f in tf.transforms} == {"world"}
+        for child, sx in (("robot", ""), ("robot_estimate", "_hat")):
+            tr = frames[child]
+            assert tr.timestamp.seconds * 10**9 + tr.timestamp.nanos == log_time
+            np.testing.assert_allclose(
+                [tr.translation.x, tr.translation.y],
+                [ts["x" + sx][i], ts["y" + sx][i]],
+                rtol=RTOL_F64,
+            )
         pts = np.array([[p.x, p.y] for p in entities["estimate/covariance"].lines[0].points])
         cov = np.array([[ts["P_xx"][i], ts["P_xy"][i]], [ts["P_xy"][i], ts["P_yy"][i]]])
         d = pts - [ts["x_hat"][i], ts["y_hat"][i]]
@@ -604,6 +653,8 @@ def test_random_planner_and_sweep_metadata(tmp_path: Path) -> None:
     write_recordings(res, tmp_path, meta)
     data = _read_rrd(tmp_path / "recording.rrd")
     assert "/plots/planner/cost" not in data
+    assert "/plots/info_lambda_min/predicted" not in data
+    assert "/plots/info_lambda_min/consistent" in data
     (prop,) = data["/__properties/sensectl"]
     assert prop.column("actuation.scale").to_pylist() == [["0.3"]]
     blueprint = _read_rrd(tmp_path / "recording.rrd", blueprint=True)
@@ -700,9 +751,9 @@ def test_real_run_round_trips(tmp_path: Path) -> None:
     ts = res.timeseries
 
     data = _read_rrd(tmp_path / "recording.rrd")
-    t_ns = _time_ns(data["/plots/information/lambda_min"])
+    t_ns = _time_ns(data["/plots/info_lambda_min/consistent"])
     np.testing.assert_allclose(t_ns, _ns(ts["t"]), atol=ATOL_NS, rtol=0)
-    lam = np.array(_column(data["/plots/information/lambda_min"], "Scalars:scalars"))[:, 0]
+    lam = np.array(_column(data["/plots/info_lambda_min/consistent"], "Scalars:scalars"))[:, 0]
     np.testing.assert_allclose(lam, ts["info_lambda_min"], rtol=RTOL_F64)
     assert len(_column(data["/map/plan/spline"], "LineStrips2D:strips")) == len(res.plan["t"])
 
@@ -713,3 +764,44 @@ def test_real_run_round_trips(tmp_path: Path) -> None:
     np.testing.assert_allclose(xy, np.column_stack([ts["x"], ts["y"]]), rtol=RTOL_F64)
     assert metadata["sensectl"]["planner"] == "cre"
     assert metadata["sensectl"]["scenario"] == "quick"
+
+
+@pytest.mark.parametrize("n_steps", [0, 1, 3], ids=lambda n: f"{n}-steps")
+def test_degenerate_runs_still_record(tmp_path: Path, n_steps: int) -> None:
+    """A run that diverged early: few (or no) steps, no plan row, non-finite numbers."""
+    import dataclasses
+
+    from sensectl.recording import write_recordings
+
+    full = synthetic_result(n_steps=50)
+    ts = {k: v[:n_steps].copy() for k, v in full.timeseries.items()}
+    if n_steps:
+        for key in ("x_hat", "P_xx", "info_lambda_min"):
+            ts[key][-1] = np.nan
+    plan = {k: v[:0] for k, v in full.plan.items()}
+    summary = dict(full.summary, status="diverged", reason="non-finite state")
+    res = dataclasses.replace(full, timeseries=ts, plan=plan, summary=summary)
+    write_recordings(res, tmp_path, METADATA)
+
+    data = _read_rrd(tmp_path / "recording.rrd")
+    assert "/map/markers" in data
+    assert not any("sim_time" in b.column_names for b in data["/map/plan/spline"])
+    poses = [b for b in data["/map/truth/pose"] if "sim_time" in b.column_names]
+    assert sum(b.num_rows for b in poses) == n_steps
+    _, messages, metadata = _read_mcap(tmp_path / "recording.mcap")
+    assert len(messages.get("/truth/pose", [])) == n_steps
+    assert len(messages.get("/metrics", [])) == n_steps
+    assert len(messages["/map"]) == 1
+    assert metadata["sensectl"]["status"] == "diverged"
+    if n_steps:
+        last = messages["/metrics"][-1][1]
+        assert last["info_lambda_min"] is None and last["cost"] is None
+
+
+def test_package_import_loads_no_sdk() -> None:
+    """``import sensectl.recording`` stays cheap: the SDKs load on first use only."""
+    sdks = ("rerun", "mcap", "mcap_protobuf", "foxglove_schemas_protobuf")
+    code = f"import sys, sensectl.recording; print([m for m in {sdks!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -43,8 +43,8 @@ def invoke(*args: str) -> Any:
     return result
 
 
-def sweep_args(out: Path, jobs: int = 2) -> list[str]:
-    return ["sweep", str(QUICK), "--seeds", str(SEEDS), "--jobs", str(jobs), "--no-record",
+def sweep_args(out: Path, jobs: int = 2, scenario: Path = QUICK) -> list[str]:
+    return ["sweep", str(scenario), "--seeds", str(SEEDS), "--jobs", str(jobs), "--no-record",
             "--quiet", "--out", str(out)]
 
 
@@ -69,13 +69,40 @@ def wait_for(condition: Any, what: str, timeout: float = PATIENCE) -> None:
         time.sleep(0.05)
 
 
+def reference_dir(factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted sweep of quick.toml on 2 process workers, made once per session.
+
+    Shared with the other sweep test modules through the session's base temporary folder
+    (the sweep is deterministic: whichever module makes it first, the folder is the same);
+    an incomplete folder is simply resumed.
+    """
+    out = factory.getbasetemp() / "quick-reference"
+    manifest = out / "manifest.json"
+    if not (manifest.exists() and json.loads(manifest.read_text()).get("status") == "complete"):
+        result = invoke("sweep", str(QUICK), "--seeds", str(SEEDS), "--jobs", "2",
+                        "--no-record", "--quiet", "--out", str(out))
+        assert result.exit_code == 0, result.output
+    return out
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> pd.DataFrame:
     """The summary of an uninterrupted, crash-free sweep."""
-    out = tmp_path_factory.mktemp("reference") / "out"
-    result = invoke(*sweep_args(out))
-    assert result.exit_code == 0, result.output
-    return summary(out)
+    return summary(reference_dir(tmp_path_factory))
+
+
+@pytest.fixture(scope="module")
+def two_planners(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """quick.toml with og and random only (4 runs: cheaper crash tests)."""
+    data = tomllib.loads(QUICK.read_text())
+    data["planners"] = ["og", "random"]
+    path = tmp_path_factory.mktemp("scenarios") / "two.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def without_cre(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame[frame.planner != "cre"].reset_index(drop=True)
 
 
 @pytest.fixture
@@ -87,14 +114,14 @@ def no_crash_hook(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_worker_crash_is_retried_then_failed_and_others_finish(
-    reference: pd.DataFrame, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    reference: pd.DataFrame, two_planners: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv(CRASH_ENV, "og:1")
     out = tmp_path / "crash"
-    result = invoke(*sweep_args(out))
+    result = invoke(*sweep_args(out, scenario=two_planners))
 
     assert result.exit_code == 1, result.output
-    assert "1 of 6 runs not ok (1 failed)" in result.stderr
+    assert "1 of 4 runs not ok (1 failed)" in result.stderr
     assert "og/seed-1: failed: worker process died" in result.stderr
     assert "rebuilding the pool" in result.stderr
     assert "Traceback" not in result.output
@@ -105,10 +132,11 @@ def test_worker_crash_is_retried_then_failed_and_others_finish(
     assert (got.loc[~crashed, "status"] == "ok").all()
     # the other runs are unaffected, bit for bit (dtypes aside: the failed row's NaN makes
     # integer columns float)
-    keep = ~((reference.planner == "og") & (reference.seed == 1))
+    expected = without_cre(reference)
+    keep = ~((expected.planner == "og") & (expected.seed == 1))
     pd.testing.assert_frame_equal(
         comparable(got[~crashed]).drop(columns="reason"),
-        comparable(reference[keep]).drop(columns="reason"),
+        comparable(expected[keep]).drop(columns="reason"),
         check_dtype=False,
     )
     # a failed run is done: it holds its summary.json and nothing else
@@ -117,14 +145,14 @@ def test_worker_crash_is_retried_then_failed_and_others_finish(
 
 
 def test_worker_crash_on_first_attempt_only_is_retried_successfully(
-    reference: pd.DataFrame, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    reference: pd.DataFrame, two_planners: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setenv(CRASH_ENV, "cre:0:first,random:1:first")
+    monkeypatch.setenv(CRASH_ENV, "og:0:first,random:1:first")
     out = tmp_path / "crash-once"
-    result = invoke(*sweep_args(out))
+    result = invoke(*sweep_args(out, scenario=two_planners))
     assert result.exit_code == 0, result.output
     assert "retrying" in result.stderr
-    pd.testing.assert_frame_equal(comparable(summary(out)), comparable(reference))
+    pd.testing.assert_frame_equal(comparable(summary(out)), comparable(without_cre(reference)))
 
 
 # --- interruptions ----------------------------------------------------------------------------
@@ -145,7 +173,7 @@ def first_run_done(process: subprocess.Popen[str], out: Path) -> list[psutil.Pro
     wait_for(lambda: process.poll() is not None or list(out.glob("runs/*/*/summary.json")),
              "the first finished run")
     assert process.poll() is None, process.communicate()
-    return psutil.Process(process.pid).children(recursive=True)
+    return list(psutil.Process(process.pid).children(recursive=True))
 
 
 def assert_all_ended(processes: list[psutil.Process]) -> None:
@@ -271,7 +299,8 @@ def test_dask_worker_crash_is_retried_then_failed(
     out = tmp_path / "dask-crash"
     result = invoke(*sweep_args(out), "--executor", "dask")
     assert result.exit_code == 1, result.output
-    got = summary(out).set_index(["planner", "seed"])
-    assert got.loc[("og", 1), "status"] == "failed"
-    assert "KilledWorker" in got.loc[("og", 1), "reason"]
-    assert (got.drop(index=("og", 1)).status == "ok").all()
+    rows = {(r["planner"], r["seed"]): r for r in summary(out).to_dict("records")}
+    assert rows.pop(("og", 1))["status"] == "failed"
+    assert all(r["status"] == "ok" for r in rows.values())
+    reason = str(summary(out).set_index(["planner", "seed"])["reason"].to_dict()[("og", 1)])
+    assert "KilledWorker" in reason

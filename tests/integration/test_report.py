@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -18,10 +19,14 @@ import pytest
 
 from sensectl import results
 from sensectl.report import ReportError, build_report
-from sensectl.report.stats import HEADLINE_METRICS, STATS_COLUMNS
+from sensectl.report.stats import HEADLINE_METRICS, STATS_COLUMNS, holm
 from sensectl.runresult import SUMMARY_COLUMNS, plan_columns, timeseries_columns
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+#: stats.csv holds floats as pandas writes them (repr round-trips; allow for the last digit).
+CSV_RTOL = 1e-12
+#: Spline evaluation is a few flops per point: only rounding separates it from exact.
+SPLINE_ATOL = 1e-12
 #: A real figure with axes, lines and text is tens of kB; an empty canvas is a few kB.
 MIN_PNG_BYTES = 10_000
 PLANNERS = ("cre", "og", "random")
@@ -126,12 +131,25 @@ def write_results(root: Path, grid: bool) -> Path:
     return root
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["single", "grid"])
-def built(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
-    root = write_results(tmp_path_factory.mktemp("grid" if request.param else "single"),
-                         request.param)
-    out = build_report(root, "json")
-    return request.param, root, out
+def _build(tmp_path_factory: pytest.TempPathFactory, grid: bool):
+    root = write_results(tmp_path_factory.mktemp("grid" if grid else "single"), grid)
+    return grid, root, build_report(root, "json")
+
+
+@pytest.fixture(scope="module")
+def built_single(tmp_path_factory: pytest.TempPathFactory):
+    return _build(tmp_path_factory, grid=False)
+
+
+@pytest.fixture(scope="module")
+def built_grid(tmp_path_factory: pytest.TempPathFactory):
+    return _build(tmp_path_factory, grid=True)
+
+
+@pytest.fixture(params=["single", "grid"])
+def built(request: pytest.FixtureRequest):
+    """(grid?, results folder, ReportOutput of ``build_report(folder, "json")``)."""
+    return request.getfixturevalue(f"built_{request.param}")
 
 
 def test_every_file_is_written(built) -> None:
@@ -190,6 +208,11 @@ def test_stats_csv_has_one_row_per_metric_pair_point(built) -> None:
     # og has seed 4 missing, random seed 5: cre-og pairs on 5 seeds, og-random on 4.
     pairs = {(r["a"], r["b"]): int(r["n_pairs"]) for r in rows if r["metric"] == "cov_trace"}
     assert pairs == {("cre", "og"): 5, ("cre", "random"): 5, ("og", "random"): 4}
+    # Holm over the whole family of each test kind: every row of the file at once
+    for test in ("ranksum", "signedrank"):
+        raw = np.array([float(r[f"{test}_p"]) for r in rows])
+        adjusted = np.array([float(r[f"{test}_p_holm"]) for r in rows])
+        np.testing.assert_allclose(adjusted, holm(raw), rtol=CSV_RTOL)
 
 
 def test_json_carries_p_values_and_effect_sizes(built) -> None:
@@ -220,18 +243,23 @@ def test_paper_values_stand_beside_table1_like_points(built) -> None:
             assert s["paper_table1"]["og"]["info_lambda_min"] == 22.16
 
 
-def test_rebuild_is_deterministic_and_replaces_the_folder(tmp_path: Path) -> None:
-    root = write_results(tmp_path, grid=False)
-    first = build_report(root, "md")
-    stale = root / "report" / "figures" / "stale.png"
+def test_rebuild_is_deterministic_and_replaces_the_folder(built_single, tmp_path: Path) -> None:
+    _, root, _ = built_single
+    copy = shutil.copytree(root, tmp_path / "copy")
+    before = {p.relative_to(copy): p.read_bytes() for p in (copy / "report").rglob("*")
+              if p.is_file()}
+    stale = copy / "report" / "figures" / "stale.png"
     stale.write_bytes(b"old")
-    before = {p.name: p.read_bytes() for p in (root / "report").rglob("*") if p.is_file()}
-    second = build_report(root, "html")
-    after = {p.name: p.read_bytes() for p in (root / "report").rglob("*") if p.is_file()}
-    assert first.path.name == "report.md" and second.path.name == "report.html"
+    out = build_report(copy, "html")
+    after = {p.relative_to(copy): p.read_bytes() for p in (copy / "report").rglob("*")
+             if p.is_file()}
+    assert out.path == copy / "report" / "report.html"
     assert not stale.exists()
-    before.pop("stale.png")
-    assert before == after
+    assert set(before) == set(after)
+    # byte-identical apart from the folder's own path, which the report names
+    for rel, data in before.items():
+        assert after[rel].replace(str(copy).encode(), str(root).encode()) == data, rel
+    assert not list(copy.glob(".report-*")), "temporary folders left behind"
 
 
 def test_folder_without_results_is_a_report_error(tmp_path: Path) -> None:
@@ -273,3 +301,21 @@ def test_report_of_a_real_quick_sweep(tmp_path: Path) -> None:
         assert row["n_a"] == row["n_b"] == 1 and row["n_pairs"] == 1
         assert row["ranksum_p"] is None and row["signedrank_p"] is None and row["cles"] is None
         assert row["median_diff"] is not None
+
+
+def test_plan_splines_are_clamped_b_splines_of_the_plan_rows() -> None:
+    from sensectl.core.bspline import clamped_uniform_knots, greville
+    from sensectl.report.figures import plan_splines, spline_curve
+
+    roles = plan_splines(plan("cre"))
+    assert list(roles) == ["initial", "start", "final"]
+    assert plan_splines(plan("random")).keys() == {"initial"}  # never changes: drawn once
+    ctrl = roles["final"]
+    curve = spline_curve(ctrl, DEGREE)
+    np.testing.assert_allclose(curve[[0, -1]], ctrl[[0, -1]], atol=SPLINE_ATOL)  # clamped ends
+    # control points on a line at the Greville abscissae reproduce that line (linear precision)
+    xi = greville(clamped_uniform_knots(N_CTRL, DEGREE), DEGREE)
+    line = np.column_stack([-10.0 + 6.0 * xi, 2.0 * xi])
+    pts = spline_curve(line, DEGREE, samples=7)
+    s = np.linspace(0.0, 1.0, 7)
+    np.testing.assert_allclose(pts, np.column_stack([-10.0 + 6.0 * s, 2.0 * s]), atol=SPLINE_ATOL)

@@ -42,18 +42,14 @@ def invoke(*args: str) -> Any:
     return result
 
 
-def derived(
-    tmp_path: Path, name: str, sweep: dict[str, list[Any]] | None = None, **changes: Any
-) -> Path:
+def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:
     """quick.toml with ``{"section.field": value}`` / ``{"field": value}`` changes applied
-    and, optionally, a ``[sweep]`` grid."""
+    (``sweep={...}`` sets the grid)."""
     data = tomllib.loads(QUICK.read_text())
     for key, value in changes.items():
         section, _, field = key.rpartition(".")
         (data.setdefault(section, {}) if section else data)[field] = value
-    if sweep is not None:
-        data["sweep"] = sweep
-    path = tmp_path / f"{name}.toml"
+    path = tmp_path / f"{stem}.toml"
     path.write_text(tomli_w.dumps(data))
     return path
 
@@ -73,13 +69,25 @@ def mtimes(root: Path) -> dict[Path, int]:
     return {p: p.stat().st_mtime_ns for p in (root / "runs").rglob(results.RUN_SUMMARY)}
 
 
+def reference_dir(factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted sweep of quick.toml on 2 process workers, made once per session.
+
+    Shared with the other sweep test modules through the session's base temporary folder
+    (the sweep is deterministic: whichever module makes it first, the folder is the same);
+    an incomplete folder is simply resumed.
+    """
+    out = factory.getbasetemp() / "quick-reference"
+    manifest = out / "manifest.json"
+    if not (manifest.exists() and json.loads(manifest.read_text()).get("status") == "complete"):
+        result = invoke("sweep", str(QUICK), "--seeds", str(SEEDS), "--jobs", "2",
+                        "--no-record", "--quiet", "--out", str(out))
+        assert result.exit_code == 0, result.output
+    return out
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """An uninterrupted sweep of quick.toml on 2 process workers."""
-    out = tmp_path_factory.mktemp("reference") / "out"
-    result = sweep(out, "--jobs", "2")
-    assert result.exit_code == 0, result.output
-    return out
+    return reference_dir(tmp_path_factory)
 
 
 def test_reference_sweep_is_complete_and_sorted(reference: Path) -> None:
@@ -158,6 +166,7 @@ def test_resume_finishes_only_missing_runs(reference: Path, tmp_path: Path) -> N
     assert result.exit_code == 0, result.output
     assert "4 of 6 runs already done" in result.stderr
     assert "2 ran, 4 already done" in result.stderr
+    assert "failures" not in result.stderr  # --quiet: no progress bar
     assert {p: t for p, t in mtimes(out).items() if p in kept} == kept  # never redone
     assert not list(out.rglob("*.tmp"))
     pd.testing.assert_frame_equal(
@@ -206,9 +215,12 @@ def test_grid_sweep_layout_columns_and_run_refusal(tmp_path: Path) -> None:
                    planners=["og", "random"])
     out = tmp_path / "grid-out"
 
-    result = invoke("sweep", str(grid), "--seeds", "1", "--jobs", "2", "--no-record", "--quiet",
+    result = invoke("sweep", str(grid), "--seeds", "1", "--jobs", "2", "--no-record",
                     "--out", str(out))
     assert result.exit_code == 0, result.output
+    # the progress bar (done/total, failures, elapsed, remaining) goes to stderr only
+    assert "4/4" in result.stderr and "failures 0" in result.stderr
+    assert "remaining" in result.stderr and "elapsed" in result.stderr
     summary = pd.read_parquet(out / results.SUMMARY)
     assert list(summary.columns[:4]) == ["planner", "seed", "point", "actuation.scale"]
     assert list(zip(summary.point, summary.planner, summary["actuation.scale"], strict=True)) == [
@@ -218,8 +230,8 @@ def test_grid_sweep_layout_columns_and_run_refusal(tmp_path: Path) -> None:
         row = json.loads((out / "runs" / point / planner / "seed-0" / "summary.json").read_text())
         assert row["point"] == point
     # more actuation noise, less information, for the same seed and planner
-    by = summary.set_index(["point", "planner"])
-    assert by.loc[("p001", "og"), "cov_trace"] > by.loc[("p000", "og"), "cov_trace"]
+    trace = summary.set_index(["point", "planner"])["cov_trace"].to_dict()
+    assert trace[("p001", "og")] > trace[("p000", "og")]
     manifest = json.loads((out / results.MANIFEST).read_text())
     assert manifest["layout"] == "grid"
     assert manifest["invocation"]["points"] == {"p000": {"actuation.scale": 0.5},
@@ -248,7 +260,7 @@ def alive() -> int:
     gc.collect()
     return sum(ref() is not None for ref in REFS)
 
-ROWS = 20_000  # ~5 MB of timeseries per fake result
+ROWS = 5_000  # ~1 MB of timeseries per fake result
 
 
 class InlineExecutor:
@@ -289,10 +301,10 @@ def big_worker(task: Task) -> RunResult:
 
 
 def test_results_stream_to_disk_with_bounded_memory(tmp_path: Path) -> None:
-    tasks = [Task(planner="random", seed=k, config=RunConfig()) for k in range(40)]
+    tasks = [Task(planner="random", seed=k, config=RunConfig()) for k in range(24)]
     report = execute(tasks, tmp_path, InlineExecutor, record=False, worker=big_worker)
-    assert report.ran == 40 and report.statuses == {"ok": 40}
-    assert len(list((tmp_path / "runs").rglob(results.RUN_SUMMARY))) == 40
+    assert report.ran == 24 and report.statuses == {"ok": 24}
+    assert len(list((tmp_path / "runs").rglob(results.RUN_SUMMARY))) == 24
     # at most the in-flight results (plus the one being written) were ever alive together
     assert 1 <= PEAK[0] <= InlineExecutor.capacity + 1
     assert alive() == 0

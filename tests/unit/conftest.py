@@ -21,7 +21,15 @@ def setup() -> dict[str, object]:
     V = 0.9 * np.eye(2)
     markers = np.array([[0.0, 1.0], [0.0, -1.0]])
     R = 0.9 * np.eye(2)
-    model = information.PathModel(markers=markers, R_inv=np.linalg.inv(R), W=T @ V @ T.T,
-                                  speed=1.0)
-    return {"knots": knots, "ctrl": ctrl, "T": T, "V": V, "R": R, "markers": markers,
-            "model": model, "Y0": np.eye(3) / 0.16, "M": 0.01 * np.eye(2)}
+    model = information.PathModel(markers=markers, R_inv=np.linalg.inv(R), W=T @ V @ T.T, speed=1.0)
+    return {
+        "knots": knots,
+        "ctrl": ctrl,
+        "T": T,
+        "V": V,
+        "R": R,
+        "markers": markers,
+        "model": model,
+        "Y0": np.eye(3) / 0.16,
+        "M": 0.01 * np.eye(2),
+    }

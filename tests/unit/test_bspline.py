@@ -38,8 +38,10 @@ def test_derivatives_match_central_differences(n_ctrl: int, degree: int) -> None
     s = np.array([0.013, 0.21, 0.5, 0.77, 0.991])
     h = 1e-6
     for nu in range(1, min(degree, 2) + 1):
-        fd = (bspline.evaluate(ctrl, knots, degree, s + h, nu - 1)
-              - bspline.evaluate(ctrl, knots, degree, s - h, nu - 1)) / (2 * h)
+        fd = (
+            bspline.evaluate(ctrl, knots, degree, s + h, nu - 1)
+            - bspline.evaluate(ctrl, knots, degree, s - h, nu - 1)
+        ) / (2 * h)
         exact = bspline.evaluate(ctrl, knots, degree, s, nu)
         np.testing.assert_allclose(exact, fd, rtol=RTOL_FD, atol=RTOL_FD * np.abs(exact).max())
 
@@ -49,10 +51,12 @@ def test_greville_control_points_reproduce_a_line() -> None:
     a, b = np.array([-10.0, 1.0]), np.array([2.0, -3.0])
     ctrl = a + (b - a) * bspline.greville(knots, 3)[:, None]
     s = np.linspace(0, 1, 33)
-    np.testing.assert_allclose(bspline.evaluate(ctrl, knots, 3, s), a + (b - a) * s[:, None],
-                               atol=ATOL_ALGEBRA)
-    np.testing.assert_allclose(bspline.evaluate(ctrl, knots, 3, s, 1), np.tile(b - a, (33, 1)),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        bspline.evaluate(ctrl, knots, 3, s), a + (b - a) * s[:, None], atol=ATOL_ALGEBRA
+    )
+    np.testing.assert_allclose(
+        bspline.evaluate(ctrl, knots, 3, s, 1), np.tile(b - a, (33, 1)), atol=1e-9
+    )
 
 
 def test_clamped_ends_interpolate_first_and_last_control_points() -> None:

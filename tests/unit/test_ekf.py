@@ -51,7 +51,9 @@ def test_update_wraps_heading() -> None:
 def _ekf_information_along_path(dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Run the EKF covariance along a fixed spline at v = 1 with noise-free measurements."""
     knots = bspline.clamped_uniform_knots(6, 3)
-    ctrl = np.array([[-10.0, 0.0], [-8.0, 0.5], [-6.0, -1.0], [-4.0, -2.5], [-3.0, -4.0], [-2.5, -5.0]])
+    ctrl = np.array(
+        [[-10.0, 0.0], [-8.0, 0.5], [-6.0, -1.0], [-4.0, -2.5], [-3.0, -4.0], [-2.5, -5.0]]
+    )
     T = unicycle.wheel_matrix(0.1, 0.5)
     V = 0.9 * np.eye(2)
     R = 0.9 * np.eye(2)

@@ -23,8 +23,10 @@ def central_difference(fun, ctrl: np.ndarray) -> np.ndarray:  # type: ignore[no-
     for i in range(p.size):
         e = np.zeros_like(p)
         e[i] = FD_STEP
-        rows.append((np.asarray(fun(from_params(p + e))) - np.asarray(fun(from_params(p - e))))
-                    / (2 * FD_STEP))
+        rows.append(
+            (np.asarray(fun(from_params(p + e))) - np.asarray(fun(from_params(p - e))))
+            / (2 * FD_STEP)
+        )
     return np.array(rows)
 
 
@@ -98,7 +100,9 @@ def test_straight_line_energy_is_length_times_rim_speed_norm(setup) -> None:  # 
     from sensectl.core import bspline
 
     knots, T, M = setup["knots"], setup["T"], setup["M"]
-    ctrl = np.array([[0.0, 0.0], [1.0, 0.0]])[0] + 10.0 * bspline.greville(knots, 3)[:, None] * np.array([1.0, 0.0])
+    ctrl = np.array([[0.0, 0.0], [1.0, 0.0]])[0] + 10.0 * bspline.greville(knots, 3)[
+        :, None
+    ] * np.array([1.0, 0.0])
     E, _ = inf.energy(ctrl, knots, 3, 0.0, np.linalg.inv(T), M, 8)
     assert abs(E - 10.0 * np.sqrt(2.0)) < 1e-9  # rim speeds (1, 1) m/s with M = r^2 I
 

@@ -60,8 +60,9 @@ def test_flatness_round_trip() -> None:
 
     g0 = bspline.evaluate(ctrl, knots, 3, np.array([0.0]), 0)[0]
     q0 = unicycle.flat_state(g0, bspline.evaluate(ctrl, knots, 3, np.array([0.0]), 1)[0])
-    sol = solve_ivp(rhs, (0, 8.0), np.concatenate([q0, [0.0]]), rtol=1e-10, atol=1e-10,
-                    dense_output=True)
+    sol = solve_ivp(
+        rhs, (0, 8.0), np.concatenate([q0, [0.0]]), rtol=1e-10, atol=1e-10, dense_output=True
+    )
     for t in np.linspace(0, 8.0, 17):
         x = sol.sol(t)
         if x[3] > 1.0:

@@ -1,0 +1,338 @@
+"""sensectl performance figures: compiled kernels, one planner iteration, JIT, runs and sweeps.
+
+Plain Python, no timing assertions: it measures and prints. Usage (from the repository root)::
+
+    .venv/bin/python benchmarks/run.py            # everything (a few minutes)
+    .venv/bin/python benchmarks/run.py --quick    # a small subset, under a minute
+    .venv/bin/python benchmarks/run.py --json     # one flat JSON object on stdout instead
+    .venv/bin/python benchmarks/run.py --rss      # also the parent's peak RSS of a long sweep
+
+Timings are wall-clock minima over repeated batches (the machine is shared; the minimum is the
+least disturbed measurement). See ``benchmarks/README.md`` for what each figure means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sensectl import simulate  # noqa: E402
+from sensectl.config import RunConfig  # noqa: E402
+from sensectl.core import information, kernels  # noqa: E402
+from sensectl.initial_paths import straight_path  # noqa: E402
+from sensectl.planners import PlanningProblem, law_step, make_planner  # noqa: E402
+
+Figures = dict[str, Any]
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------------
+
+
+def machine() -> Figures:
+    """CPU model, core count, date and versions (strings and numbers, flat)."""
+    cpu = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count() or 1,
+        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "load_average_1min": round(os.getloadavg()[0], 2),
+    }
+
+
+def per_call(fn: Callable[[], object], batch: int, batches: int) -> float:
+    """Minimum over ``batches`` of the mean wall time [s] of ``batch`` consecutive calls."""
+    fn()
+    best = float("inf")
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        for _ in range(batch):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / batch)
+    return best
+
+
+def table1_inputs() -> tuple[PlanningProblem, np.ndarray, np.ndarray, np.ndarray]:
+    """Table I defaults: the straight initial path from q_hat(t0) = (-10.4, -0.5, -0.3) spending
+    E_bar (~10.9 m), bent slightly (seeded), the filter information P0^{-1} and q_hat(t0)."""
+    config = RunConfig()
+    problem = PlanningProblem.from_config(config)
+    q_hat = np.asarray(config.initial.estimate, dtype=float)
+    line = straight_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M)
+    ctrl = line + np.random.default_rng(0).normal(0.0, 0.05, line.shape)
+    info = np.linalg.inv(np.diag(np.asarray(config.initial.covariance, dtype=float)))
+    return problem, np.ascontiguousarray(ctrl), info, q_hat
+
+
+# --------------------------------------------------------------------------------------------
+# figures
+# --------------------------------------------------------------------------------------------
+
+
+def kernel_figures(quick: bool) -> Figures:
+    problem, ctrl, info, q_hat = table1_inputs()
+    cfg = problem.cfg
+    zero = np.zeros((3, 3))
+    batches = 100 if quick else 400
+    cre = per_call(
+        lambda: kernels.cre_cost_grad(
+            ctrl, problem.knots, problem.degree, 0.0, info, zero, problem.markers, problem.R_inv,
+            problem.W, problem.speed, cfg.horizon_steps, cfg.schatten_mu,
+        ),
+        10, batches,
+    )
+    og = per_call(
+        lambda: kernels.og_cost_grad(
+            ctrl, problem.knots, problem.degree, 0.0, info, problem.markers, problem.R_inv,
+            problem.speed, cfg.horizon_steps, cfg.schatten_mu,
+        ),
+        10, batches,
+    )
+    model = information.PathModel(problem.markers, problem.R_inv, problem.W, problem.speed)
+
+    def reference() -> None:
+        Y, dY = information.cre_information(
+            ctrl, problem.knots, problem.degree, 0.0, info, model, cfg.horizon_steps
+        )
+        information.schatten_gradient(Y, dY, cfg.schatten_mu)
+
+    ref = per_call(reference, 1, 2 if quick else 5)
+    iteration = {}
+    for name in ("cre", "og", "random"):
+        planner = make_planner(name)
+
+        def update(planner: Any = planner) -> None:
+            law_step(problem, planner, ctrl, 0.0, q_hat, info, 0.0)
+
+        iteration[name] = per_call(update, 10, batches // 2)
+    return {
+        "horizon_steps": cfg.horizon_steps,
+        "cre_cost_grad_ms": 1e3 * cre,
+        "og_cost_grad_ms": 1e3 * og,
+        "reference_cre_cost_grad_ms": 1e3 * ref,
+        "cre_speedup_vs_reference": ref / cre,
+        "planner_iteration_ms": 1e3 * iteration["cre"],
+        "planner_iteration_og_ms": 1e3 * iteration["og"],
+        "planner_iteration_random_ms": 1e3 * iteration["random"],
+    }
+
+
+_JIT_SNIPPET = """
+import json, time
+from dataclasses import replace
+t0 = time.perf_counter()
+from sensectl.config import RunConfig
+from sensectl.simulate import run
+t1 = time.perf_counter()
+config = RunConfig()
+tiny = replace(config, planner=replace(config.planner, preplan_iterations=1),
+               simulation=replace(config.simulation, time_cap=0.03))
+for planner in ("cre", "og", "random"):
+    run(tiny, planner, 0)   # touches every compiled function of a run
+t2 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "first_runs_s": t2 - t1}))
+"""
+
+
+def jit_figures() -> Figures:
+    """First calls in fresh processes: with an empty numba cache, then with the one it wrote.
+
+    ``NUMBA_CACHE_DIR`` points at a temporary folder, so the project's own ``__pycache__`` is
+    neither cleared nor used.
+    """
+    with tempfile.TemporaryDirectory(prefix="sensectl-jit-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        out = []
+        for _ in range(2):
+            proc = subprocess.run(
+                [sys.executable, "-c", _JIT_SNIPPET], cwd=ROOT, env=env, check=True,
+                capture_output=True, text=True,
+            )
+            out.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    return {
+        "jit_compile_s": out[0]["first_runs_s"],
+        "jit_cache_load_s": out[1]["first_runs_s"],
+        "import_s": out[1]["import_s"],
+    }
+
+
+def run_figures(quick: bool) -> tuple[Figures, Any]:
+    config = RunConfig()
+    simulate.run(config, "cre", 0)  # warm: caches loaded, code paths touched
+    best = float("inf")
+    result = None
+    for _ in range(1 if quick else 3):
+        t0 = time.perf_counter()
+        result = simulate.run(config, "cre", 0)
+        best = min(best, time.perf_counter() - t0)
+    assert result is not None
+    summary = result.summary
+    return {
+        "table1_cre_run_s": best,
+        "table1_cre_status": summary["status"],
+        "table1_cre_planner_updates": int(summary["iterations"]),
+        "table1_cre_ms_per_planner_update": float(summary["ms_per_iteration"]),
+    }, result
+
+
+def record_figures(result: Any, run_s: float) -> Figures:
+    try:
+        from sensectl.recording import write_recordings
+    except ImportError:
+        return {}
+    best = float("inf")
+    with tempfile.TemporaryDirectory(prefix="sensectl-rec-") as tmp:
+        for k in range(2):
+            t0 = time.perf_counter()
+            write_recordings(result, Path(tmp) / f"run{k}", {"scenario": "table1"})
+            best = min(best, time.perf_counter() - t0)
+    return {"record_write_s": best, "record_overhead_ratio": (run_s + best) / run_s}
+
+
+def _sweep_seconds(n_seeds: int, jobs: int) -> float:
+    from sensectl.scenario import load_scenario
+    from sensectl.sweep import SweepOptions, run_sweep
+
+    scenario = load_scenario(ROOT / "scenarios" / "fig2.toml")
+    with tempfile.TemporaryDirectory(prefix="sensectl-sweep-") as tmp:
+        options = SweepOptions(
+            out=Path(tmp) / "fig2", seeds=tuple(range(n_seeds)), jobs=jobs, record=False,
+            force=True,
+        )
+        t0 = time.perf_counter()
+        outcome = run_sweep(scenario, options)
+        elapsed = time.perf_counter() - t0
+        if outcome.report.ran != len(outcome.tasks):
+            raise RuntimeError(f"sweep ran {outcome.report.ran} of {len(outcome.tasks)} tasks")
+    return elapsed
+
+
+def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
+    try:
+        import sensectl.sweep  # noqa: F401
+    except ImportError:
+        return {}
+    seeds = n_seeds or (4 if quick else 40)
+    two = _sweep_seconds(seeds, 2)
+    one = _sweep_seconds(seeds, 1)
+    figures: Figures = {"sweep_seeds": seeds, "sweep_1_worker_s": one, "sweep_2_workers_s": two,
+                        "speedup_2_workers": one / two}
+    if seeds == 40:
+        figures["fig2_sweep_s"] = two
+    return figures
+
+
+_RSS_SNIPPET = """
+import json, resource, sys, tempfile
+from pathlib import Path
+from sensectl.scenario import load_scenario
+from sensectl.sweep import SweepOptions, run_sweep
+scenario = load_scenario(Path("scenarios") / "fig2.toml")
+with tempfile.TemporaryDirectory() as tmp:
+    run_sweep(scenario, SweepOptions(out=Path(tmp) / "out", seeds=tuple(range(int(sys.argv[1]))),
+                                     jobs=2, record=False, force=True))
+print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def rss_figures(long_seeds: int) -> Figures:
+    """Peak RSS of the sweep's parent process, for a short and a long sweep (2 workers)."""
+    out = {}
+    for seeds in (4, long_seeds):
+        proc = subprocess.run(
+            [sys.executable, "-c", _RSS_SNIPPET, str(seeds)], cwd=ROOT, check=True,
+            capture_output=True, text=True,
+        )
+        out[seeds] = json.loads(proc.stdout.strip().splitlines()[-1])["peak_rss_mb"]
+    return {"sweep_peak_rss_short_mb": out[4], "sweep_peak_rss_mb": out[long_seeds],
+            "sweep_peak_rss_runs": 3 * long_seeds}
+
+
+# --------------------------------------------------------------------------------------------
+# report
+# --------------------------------------------------------------------------------------------
+
+_TARGETS = {
+    "cre_cost_grad_ms": "<= 0.05",
+    "og_cost_grad_ms": "<= 0.05",
+    "planner_iteration_ms": "<= 0.2",
+    "table1_cre_run_s": "<= 0.5",
+}
+
+
+def print_table(figures: Figures) -> None:
+    width = max(len(k) for k in figures)
+    print(f"sensectl benchmarks -- {figures['cpu']}, {figures['cores']} cores, "
+          f"{figures['date']}, load {figures['load_average_1min']}")
+    print(f"python {figures['python']}, numpy {figures['numpy']}, numba {figures['numba']}")
+    print("-" * (width + 32))
+    skip = {"cpu", "cores", "date", "python", "numpy", "numba", "load_average_1min"}
+    for key, value in figures.items():
+        if key in skip:
+            continue
+        shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+        target = _TARGETS.get(key, "")
+        print(f"{key:<{width}}  {shown:>12}  {target}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="a small subset, under a minute")
+    parser.add_argument("--json", action="store_true", help="print one flat JSON object")
+    parser.add_argument("--rss", action="store_true",
+                        help="also measure the sweep parent's peak RSS on a long sweep")
+    parser.add_argument("--rss-seeds", type=int, default=200,
+                        help="seeds of the long sweep for --rss (default 200: 600 runs)")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="seeds of the worker-scaling sweep (default 40, or 4 with --quick)")
+    parser.add_argument("--no-jit", action="store_true",
+                        help="skip the JIT compile/cache-load subprocesses")
+    args = parser.parse_args(argv)
+
+    figures: Figures = machine()
+    figures.update(kernel_figures(args.quick))
+    if not args.no_jit:
+        figures.update(jit_figures())
+    run, result = run_figures(args.quick)
+    figures.update(run)
+    figures.update(record_figures(result, run["table1_cre_run_s"]))
+    figures.update(sweep_figures(args.quick, args.seeds))
+    if args.rss:
+        figures.update(rss_figures(args.rss_seeds))
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        print_table(figures)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,276 @@
+"""The command line through Typer's CliRunner: every command, its output streams, its errors.
+
+Bad input must exit 2 with one ``error:`` line per problem, no traceback, and nothing written
+(every test that expects an error runs in an empty working folder and checks it stays empty).
+Runs use the real simulator on ``scenarios/quick.toml`` without recordings unless a test is
+about recordings.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+import tomli_w
+from typer.testing import CliRunner
+
+from sensectl import results
+from sensectl.cli import app
+from sensectl.report import build_report
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+QUICK = SCENARIOS / "quick.toml"
+COMMANDS = ("validate", "schema", "run", "sweep", "report", "view")
+RUN_COLUMNS = ["planner", "seed", "status", "info_lambda_min", "info_lambda_max", "err_pos",
+               "energy", "wall_s"]
+
+
+def invoke(*args: str | Path) -> Any:
+    """Run the CLI in-process; an unexpected exception fails the test with its traceback."""
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result
+
+
+def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:
+    """quick.toml with ``{"section.field": value}`` / ``{"field": value}`` changes applied
+    (``sweep={...}`` sets the grid)."""
+    data = tomllib.loads(QUICK.read_text())
+    for key, value in changes.items():
+        section, _, field = key.rpartition(".")
+        (data.setdefault(section, {}) if section else data)[field] = value
+    path = tmp_path / f"{stem}.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def assert_bad_input(result: Any, *fragments: str) -> list[str]:
+    """Exit 2, ``error:`` lines on stderr naming each fragment, nothing on stdout."""
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    assert result.stdout == ""
+    lines: list[str] = result.stderr.strip().splitlines()
+    for fragment in fragments:
+        assert any(fragment in line for line in lines), (fragment, lines)
+    return lines
+
+
+def table(stdout: str) -> list[dict[str, str]]:
+    """Parse the whitespace-aligned table a command prints."""
+    header, *rows = [line.split() for line in stdout.strip().splitlines()]
+    assert all(len(row) == len(header) for row in rows)
+    return [dict(zip(header, row, strict=True)) for row in rows]
+
+
+@pytest.fixture
+def empty_cwd(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """An empty working folder (the default --out lands in ./results)."""
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    return work
+
+
+# --- help, validate, schema ---------------------------------------------------------------------
+
+
+def test_help_lists_every_command() -> None:
+    result = invoke("--help")
+    assert result.exit_code == 0
+    for command in COMMANDS:
+        assert command in result.stdout
+    listed = [line.split()[1] for line in result.stdout.splitlines()
+              if line.startswith("│ ") and len(line.split()) > 2]
+    assert [c for c in listed if c in COMMANDS] == list(COMMANDS)
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_each_command_has_help(command: str) -> None:
+    result = invoke(command, "--help")
+    assert result.exit_code == 0
+    assert "Usage" in result.stdout
+
+
+@pytest.mark.parametrize(("scenario", "expected"), [
+    ("quick.toml", "ok: quick (9 runs)"),              # 3 seeds x 3 planners
+    ("noise-sweep.toml", "ok: noise-sweep (240 runs)"),  # 20 seeds x 3 planners x 4 points
+])
+def test_validate_prints_ok_and_the_number_of_runs(scenario: str, expected: str) -> None:
+    result = invoke("validate", SCENARIOS / scenario)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.strip() == expected
+
+
+def test_schema_prints_the_json_schema() -> None:
+    result = invoke("schema")
+    assert result.exit_code == 0
+    schema = json.loads(result.stdout)
+    assert "json-schema.org" in schema["$schema"]
+    assert {"name", "seed", "seeds", "planners", "markers", "sweep"} <= set(schema["properties"])
+
+
+# --- bad input: exit 2, one line per problem, nothing written -----------------------------------
+
+BAD_FIELDS = {"markers.noise": [-0.9, 0.9], "path.energy": 0.0, "planners": ["cre", "ogg"]}
+
+
+@pytest.mark.parametrize("command", ["validate", "run", "sweep"])
+def test_scenario_problems_are_listed_one_per_line(
+    command: str, empty_cwd: Path, tmp_path: Path
+) -> None:
+    bad = derived(tmp_path, "bad", **BAD_FIELDS)
+    lines = assert_bad_input(invoke(command, bad),
+                             "markers.noise[0]", "path.energy", "planners[1]")
+    assert len(lines) == 3
+    assert all(line.startswith("error: ") for line in lines)
+    assert list(empty_cwd.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["validate", "run", "sweep"])
+def test_missing_or_broken_scenario_file(command: str, empty_cwd: Path, tmp_path: Path) -> None:
+    assert_bad_input(invoke(command, tmp_path / "nope.toml"), "nope.toml", "not found")
+    broken = tmp_path / "broken.toml"
+    broken.write_text('name = "x"\n[markers\n')
+    assert_bad_input(invoke(command, broken), "not valid TOML at line 2")
+    assert list(empty_cwd.iterdir()) == []
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (["sweep", QUICK, "--jobs", "0"], "--jobs"),
+    (["sweep", QUICK, "--seeds", "0"], "--seeds: at least one seed"),
+    (["sweep", QUICK, "--seeds", "-3"], "--seeds"),
+    (["sweep", QUICK, "--scheduler", "tcp://127.0.0.1:1"], "--scheduler needs --executor dask"),
+    (["sweep", QUICK, "--executor", "threads"], "--executor"),
+    (["run", QUICK, "--planner", "cre", "--planner", "nope"], "unknown planner 'nope'"),
+    (["run", QUICK, "--seed", "-1"], "--seed:"),
+    (["run", QUICK, "--out", QUICK], "not a folder"),
+    (["sweep", QUICK, "--out", QUICK / "sub"], "not a folder"),
+], ids=["jobs-0", "seeds-0", "seeds-negative", "scheduler-without-dask", "executor-unknown",
+        "planner-unknown", "seed-negative", "out-is-a-file", "out-below-a-file"])
+def test_bad_options_exit_2_before_anything_is_written(
+    args: list[Any], fragment: str, empty_cwd: Path
+) -> None:
+    result = invoke(*args)
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    assert fragment in result.stderr
+    assert list(empty_cwd.iterdir()) == []
+
+
+# --- run ----------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
+    """``sensectl run quick --planner random --planner og --seed 1 --no-record``."""
+    out = tmp_path_factory.mktemp("two") / "out"
+    result = invoke("run", QUICK, "--planner", "random", "--planner", "og", "--seed", "1",
+                    "--no-record", "--out", out)
+    return out, result
+
+
+def test_run_planner_option_is_repeatable(two_runs: tuple[Path, Any]) -> None:
+    out, result = two_runs
+    assert result.exit_code == 0, result.output
+    rows = table(result.stdout)
+    assert list(rows[0]) == RUN_COLUMNS
+    assert [(r["planner"], r["seed"], r["status"]) for r in rows] == [
+        ("random", "1", "ok"), ("og", "1", "ok")
+    ]
+    assert sorted(p.parent.relative_to(out) for p in out.rglob(results.RUN_SUMMARY)) == [
+        Path("runs/og/seed-1"), Path("runs/random/seed-1")
+    ]
+    for row in rows:
+        saved = results.read_run_summary(results.run_dir(out, row["planner"], 1) / "summary.json")
+        assert float(row["info_lambda_min"]) == pytest.approx(saved["info_lambda_min"], rel=1e-3)
+        assert float(row["err_pos"]) == pytest.approx(
+            math.hypot(saved["err_x"], saved["err_y"]), rel=1e-3)
+        assert float(row["energy"]) == pytest.approx(saved["energy"], rel=1e-3)
+    summary = pd.read_parquet(out / results.SUMMARY)
+    assert list(zip(summary.planner, summary.seed, strict=True)) == [("og", 1), ("random", 1)]
+    # progress and notes go to stderr, never to stdout
+    assert "2/2" in result.stderr and "results:" in result.stderr
+
+
+def test_run_default_out_is_results_slash_name(empty_cwd: Path, tmp_path: Path) -> None:
+    small = derived(tmp_path, "small", name="tiny", planners=["random"])
+    result = invoke("run", small, "--no-record")
+    assert result.exit_code == 0, result.output
+    assert (empty_cwd / "results" / "tiny" / "runs" / "random" / "seed-0" / "summary.json").exists()
+
+
+def test_run_ignores_the_grid_and_says_so(tmp_path: Path) -> None:
+    grid = derived(tmp_path, "grid", sweep={"actuation.scale": [0.5, 2.0]}, planners=["random"])
+    out = tmp_path / "out"
+    result = invoke("run", grid, "--no-record", "--out", out)
+    assert result.exit_code == 0, result.output
+    assert "grid is ignored" in result.stderr
+    assert (out / "runs" / "random" / "seed-0" / "summary.json").exists()
+    assert not (out / "runs" / "p000").exists()
+    assert "point" not in pd.read_parquet(out / results.SUMMARY).columns
+
+
+def test_run_exits_1_when_a_run_is_not_ok(tmp_path: Path) -> None:
+    capped = derived(tmp_path, "capped", planners=["random", "og"],
+                     **{"simulation.time_cap": 0.5})
+    out = tmp_path / "out"
+    result = invoke("run", capped, "--no-record", "--out", out)
+    assert result.exit_code == 1, result.output
+    assert "2 of 2 runs not ok (2 timeout)" in result.stderr
+    assert [r["status"] for r in table(result.stdout)] == ["timeout", "timeout"]
+    # both runs finished and are done: a re-run does not redo them, and still exits 1
+    again = invoke("run", capped, "--no-record", "--out", out)
+    assert again.exit_code == 1
+    assert "all 2 runs already done" in again.stderr
+
+
+def test_run_records_by_default_and_view_needs_a_display(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "rec"
+    result = invoke("run", QUICK, "--planner", "random", "--out", out)
+    assert result.exit_code == 0, result.output
+    run = results.run_dir(out, "random", 0)
+    for name in ("recording.rrd", "recording.mcap"):
+        assert (run / name).stat().st_size > 1000
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    viewed = invoke("view", run)
+    assert viewed.exit_code == 1
+    assert viewed.stderr.startswith("error: no display")
+    assert "Traceback" not in viewed.output
+
+
+def test_view_rejects_missing_folders_and_recordings(
+    two_runs: tuple[Path, Any], tmp_path: Path
+) -> None:
+    assert_bad_input(invoke("view", tmp_path / "nope"), "no such run folder")
+    out, _ = two_runs
+    assert_bad_input(invoke("view", results.run_dir(out, "og", 1)), "--no-record")
+
+
+# --- report -------------------------------------------------------------------------------------
+
+
+def test_report_prints_the_report_path_or_json(two_runs: tuple[Path, Any]) -> None:
+    out, _ = two_runs
+    md = invoke("report", out)
+    assert md.exit_code == 0, md.output
+    path = Path(md.stdout.strip())
+    assert path.is_file() and path.suffix == ".md"
+    as_json = invoke("report", out, "--format", "json")
+    assert as_json.exit_code == 0, as_json.output
+    data = json.loads(as_json.stdout)
+    assert data == json.loads(json.dumps(build_report(out, "json").data, default=str))
+
+
+def test_report_rejects_what_is_not_a_results_folder(tmp_path: Path) -> None:
+    assert_bad_input(invoke("report", tmp_path / "nope"), "no such results folder")
+    assert_bad_input(invoke("report", tmp_path), str(tmp_path))
+    assert_bad_input(invoke("report", tmp_path, "--format", "pdf"), "--format")

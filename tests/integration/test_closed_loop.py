@@ -1,0 +1,132 @@
+"""The closed loop on the quick scenario: determinism, shared random streams, the budget, the
+coherency task, the results contract, and failures that stay local."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sensectl import simulate
+from sensectl.config import PLANNER_NAMES, RunConfig
+from sensectl.runresult import SUMMARY_COLUMNS, TIMING_COLUMNS, plan_columns, timeseries_columns
+from sensectl.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+RTOL_BUDGET = 0.005  # issue: every planner spends the budget within 0.5 %
+COHERENCY_MAX = 0.25  # [m] the spline at s_t stays near the estimate after the first second
+
+
+@pytest.fixture(scope="module")
+def quick() -> RunConfig:
+    return load_scenario(ROOT / "scenarios" / "quick.toml").to_config()
+
+
+@pytest.fixture(scope="module")
+def runs(quick: RunConfig) -> dict[str, simulate.RunResult]:
+    return {p: simulate.run(quick, p, 1) for p in PLANNER_NAMES}
+
+
+def _comparable(summary: dict[str, object]) -> dict[str, object]:
+    return {k: v for k, v in summary.items() if k not in TIMING_COLUMNS}
+
+
+@pytest.mark.parametrize("planner", PLANNER_NAMES)
+def test_every_planner_conforms(
+    runs: dict[str, simulate.RunResult], quick: RunConfig, planner: str
+) -> None:
+    """One shared conformance check per registered planner: contract, finiteness, budget."""
+    r = runs[planner]
+    s = r.summary
+    assert tuple(s) == SUMMARY_COLUMNS
+    assert s["status"] == "ok", s["reason"]
+    assert s["planner"] == planner and s["seed"] == 1
+    assert tuple(r.timeseries) == timeseries_columns(2)
+    assert tuple(r.plan) == plan_columns(quick.path.control_points)
+    n = len(r.timeseries["t"])
+    assert all(len(v) == n for v in r.timeseries.values())
+    assert np.all(np.diff(r.timeseries["t"]) > 0)
+    assert r.timeseries["s"][-1] == pytest.approx(1.0)
+    assert abs(s["energy"] - quick.path.energy) <= RTOL_BUDGET * quick.path.energy
+    for key in ("info_lambda_min", "info_lambda_max", "cov_trace", "nees", "actual_cov_trace"):
+        assert math.isfinite(s[key]) and s[key] > 0
+    assert s["coherency_max"] < COHERENCY_MAX
+    assert s["min_speed_ratio"] > 1.0  # |gamma'(s)| never reached the regularity threshold
+    assert s["iterations"] == len(r.plan["t"]) > quick.planner.preplan_iterations
+
+
+def test_same_inputs_same_numbers(quick: RunConfig, runs: dict[str, simulate.RunResult]) -> None:
+    again = simulate.run(quick, "cre", 1)
+    assert _comparable(again.summary) == _comparable(runs["cre"].summary)
+    for key, values in runs["cre"].timeseries.items():
+        np.testing.assert_array_equal(again.timeseries[key], values)
+
+
+def test_planners_of_a_seed_share_the_initial_random_path_and_noise(quick: RunConfig) -> None:
+    cfg = dataclasses.replace(quick, path=dataclasses.replace(quick.path, initial="random"))
+    a = simulate.run(cfg, "cre", 2)
+    b = simulate.run(cfg, "random", 2)
+    np.testing.assert_array_equal(a.initial_ctrl, b.initial_ctrl)
+    other_seed = simulate.run(cfg, "random", 0)
+    assert not np.allclose(other_seed.initial_ctrl, b.initial_ctrl)
+    # the same standard-normal streams: the first measurement noise is identical
+    za = a.timeseries["z_1"][1] - np.sum(
+        (np.array([a.timeseries["x"][1], a.timeseries["y"][1]]) - np.array(cfg.sensing.markers[0]))
+        ** 2
+    )
+    zb = b.timeseries["z_1"][1] - np.sum(
+        (np.array([b.timeseries["x"][1], b.timeseries["y"][1]]) - np.array(cfg.sensing.markers[0]))
+        ** 2
+    )
+    assert za == pytest.approx(zb, rel=1e-9)
+
+
+def test_streams_derive_from_seed_sequence_only() -> None:
+    a = [g.standard_normal(3) for g in simulate.streams(7, 3)]
+    b = [g.standard_normal(3) for g in simulate.streams(7, 3)]
+    c = [g.standard_normal(3) for g in simulate.streams(7, 4)]
+    for x, y, z in zip(a, b, c, strict=True):
+        np.testing.assert_array_equal(x, y)
+        assert not np.allclose(x, z)
+    assert not np.allclose(a[1], a[2])  # purposes are independent streams
+
+
+def test_optimisers_improve_their_own_prediction(
+    runs: dict[str, simulate.RunResult], quick: RunConfig
+) -> None:
+    k = quick.planner.preplan_iterations
+    for planner in ("cre", "og"):
+        cost = runs[planner].plan["cost"]
+        assert cost[k - 1] > cost[0]  # pre-planning ascends the planner's own measure
+    assert np.isnan(runs["random"].plan["cost"]).all()
+
+
+def test_time_cap_gives_timeout(quick: RunConfig) -> None:
+    cfg = dataclasses.replace(quick, simulation=dataclasses.replace(quick.simulation, time_cap=0.5))
+    r = simulate.run(cfg, "random", 0)
+    assert r.summary["status"] == "timeout"
+    assert "time cap" in r.summary["reason"]
+    assert r.timeseries["t"][-1] == pytest.approx(0.5, abs=quick.simulation.dt)
+
+
+def test_non_finite_numbers_end_the_run_as_diverged(
+    quick: RunConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sensectl import planners
+
+    real = planners.CREPlanner.objective
+
+    def poisoned(self, problem, ctrl, s_t, info):  # type: ignore[no-untyped-def]
+        out = real(self, problem, ctrl, s_t, info)
+        if s_t > 0.3:
+            return planners.Objective(1.0, np.full_like(out.gradient, np.nan), out.matrix)
+        return out
+
+    monkeypatch.setattr(planners.CREPlanner, "objective", poisoned)
+    r = simulate.run(quick, "cre", 0)
+    assert r.summary["status"] == "diverged"
+    assert "non-finite" in r.summary["reason"]
+    assert r.timeseries["s"][-1] < 1.0
