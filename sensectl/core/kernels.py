@@ -93,7 +93,7 @@ def _span_taylor(knots: FloatArray, degree: int, span: int, coef: FloatArray) ->
     return c
 
 
-@_jit
+@_jit_inline
 def _horner(coef: FloatArray, j: int, degree: int, t: float) -> tuple[float, float, float]:
     """(B_j, B_j', B_j'') at offset t from the span midpoint, from ``coef`` of _span_taylor."""
     p0 = coef[j, degree]
@@ -260,10 +260,10 @@ def _schatten_cotangent(M: FloatArray, mu: float) -> tuple[float, FloatArray]:
 # --------------------------------------------------------------------------------------------
 
 
-@_jit
+@_jit_inline
 def _riccati_f(
     y00: float, y01: float, y02: float, y11: float, y12: float, y22: float,
-    par: FloatArray, i: int,
+    par: FloatArray, i: int, Zs: FloatArray, k: int, st: int,
 ) -> tuple[float, float, float, float, float, float]:
     """dY/ds = -Y A_s - A_s^T Y + c H^T R^-1 H - Y Q_s Y (eq. 7 in s), six unique entries.
 
@@ -289,6 +289,15 @@ def _riccati_f(
     r0 = -y00 * dy + y01 * dx
     r1 = -y01 * dy + y11 * dx
     r2 = -y02 * dy + y12 * dx
+    Zs[k, st, 0] = z0
+    Zs[k, st, 1] = z1
+    Zs[k, st, 2] = z2
+    Zs[k, st, 3] = p0
+    Zs[k, st, 4] = p1
+    Zs[k, st, 5] = p2
+    Zs[k, st, 6] = q0
+    Zs[k, st, 7] = q1
+    Zs[k, st, 8] = q2
     f00 = par[i, _CI00] - (p0 * z0 + q0 * y02)
     f01 = par[i, _CI01] - (p0 * z1 + q0 * y12)
     f02 = -r0 - (p0 * z2 + q0 * y22)
@@ -298,9 +307,9 @@ def _riccati_f(
     return f00, f01, f02, f11, f12, f22
 
 
-@_jit
+@_jit_inline
 def _riccati_vjp(
-    Ys: FloatArray, k: int, st: int,
+    Ys: FloatArray, Zs: FloatArray, k: int, st: int,
     l00: float, l01: float, l02: float, l11: float, l12: float, l22: float,
     par: FloatArray, i: int,
 ) -> tuple[float, float, float, float, float, float, float, float, float, float]:
@@ -323,15 +332,15 @@ def _riccati_vjp(
     be = par[i, _BETA]
     ga = par[i, _GAMMA]
     inv_n2 = par[i, _INV_N2]
-    z0 = y00 * dx + y01 * dy
-    z1 = y01 * dx + y11 * dy
-    z2 = y02 * dx + y12 * dy
-    p0 = al * z0 + be * y02
-    p1 = al * z1 + be * y12
-    p2 = al * z2 + be * y22
-    q0 = be * z0 + ga * y02
-    q1 = be * z1 + ga * y12
-    q2 = be * z2 + ga * y22
+    z0 = Zs[k, st, 0]
+    z1 = Zs[k, st, 1]
+    z2 = Zs[k, st, 2]
+    p0 = Zs[k, st, 3]
+    p1 = Zs[k, st, 4]
+    p2 = Zs[k, st, 5]
+    q0 = Zs[k, st, 6]
+    q1 = Zs[k, st, 7]
+    q2 = Zs[k, st, 8]
     # Z Q_s = (Lambda p) g^T + (Lambda q) e3^T =: P g^T + R e3^T
     P0 = l00 * p0 + l01 * p1 + l02 * p2
     P1 = l01 * p0 + l11 * p1 + l12 * p2
@@ -414,6 +423,7 @@ def cre_cost_grad(
 
     # forward sweep, storing the four stage states of every step
     Ys = np.empty((n_steps, 4, 6))
+    Zs = np.empty((n_steps, 4, 9))
     y00 = Y_start[0, 0]
     y01 = Y_start[0, 1]
     y02 = Y_start[0, 2]
@@ -430,7 +440,7 @@ def cre_cost_grad(
         Ys[k, 0, 3] = y11
         Ys[k, 0, 4] = y12
         Ys[k, 0, 5] = y22
-        a0, a1, a2, a3, a4, a5 = _riccati_f(y00, y01, y02, y11, y12, y22, par, i0)
+        a0, a1, a2, a3, a4, a5 = _riccati_f(y00, y01, y02, y11, y12, y22, par, i0, Zs, k, 0)
         u0 = y00 + hh * a0
         u1 = y01 + hh * a1
         u2 = y02 + hh * a2
@@ -443,7 +453,7 @@ def cre_cost_grad(
         Ys[k, 1, 3] = u3
         Ys[k, 1, 4] = u4
         Ys[k, 1, 5] = u5
-        b0, b1, b2, b3, b4, b5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 1)
+        b0, b1, b2, b3, b4, b5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 1, Zs, k, 1)
         u0 = y00 + hh * b0
         u1 = y01 + hh * b1
         u2 = y02 + hh * b2
@@ -456,7 +466,7 @@ def cre_cost_grad(
         Ys[k, 2, 3] = u3
         Ys[k, 2, 4] = u4
         Ys[k, 2, 5] = u5
-        c0, c1, c2, c3, c4, c5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 1)
+        c0, c1, c2, c3, c4, c5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 1, Zs, k, 2)
         u0 = y00 + h * c0
         u1 = y01 + h * c1
         u2 = y02 + h * c2
@@ -469,7 +479,7 @@ def cre_cost_grad(
         Ys[k, 3, 3] = u3
         Ys[k, 3, 4] = u4
         Ys[k, 3, 5] = u5
-        d0, d1, d2, d3, d4, d5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 2)
+        d0, d1, d2, d3, d4, d5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 2, Zs, k, 3)
         y00 = y00 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         y01 = y01 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
         y02 = y02 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
@@ -507,18 +517,18 @@ def cre_cost_grad(
         i0 = 2 * k
         # stage 4: cotangent h/6 L
         (d0, d1, d2, d3, d4, d5, n0, n1, n2, n3) = _riccati_vjp(
-            Ys, k, 3, h6 * L0, h6 * L1, h6 * L2, h6 * L3, h6 * L4, h6 * L5, par, i0 + 2)
+            Ys, Zs, k, 3, h6 * L0, h6 * L1, h6 * L2, h6 * L3, h6 * L4, h6 * L5, par, i0 + 2)
         bar[i0 + 2, 0] = e0 + n0
         bar[i0 + 2, 1] = e1 + n1
         bar[i0 + 2, 2] = e2 + n2
         bar[i0 + 2, 3] = e3 + n3
         # stage 3: h/3 L + h a4
         (c0, c1, c2, c3, c4, c5, m0, m1, m2, m3) = _riccati_vjp(
-            Ys, k, 2, h3 * L0 + h * d0, h3 * L1 + h * d1, h3 * L2 + h * d2,
+            Ys, Zs, k, 2, h3 * L0 + h * d0, h3 * L1 + h * d1, h3 * L2 + h * d2,
             h3 * L3 + h * d3, h3 * L4 + h * d4, h3 * L5 + h * d5, par, i0 + 1)
         # stage 2: h/3 L + h/2 a3
         (b0, b1, b2, b3, b4, b5, o0, o1, o2, o3) = _riccati_vjp(
-            Ys, k, 1, h3 * L0 + hh * c0, h3 * L1 + hh * c1, h3 * L2 + hh * c2,
+            Ys, Zs, k, 1, h3 * L0 + hh * c0, h3 * L1 + hh * c1, h3 * L2 + hh * c2,
             h3 * L3 + hh * c3, h3 * L4 + hh * c4, h3 * L5 + hh * c5, par, i0 + 1)
         bar[i0 + 1, 0] = m0 + o0
         bar[i0 + 1, 1] = m1 + o1
@@ -526,7 +536,7 @@ def cre_cost_grad(
         bar[i0 + 1, 3] = m3 + o3
         # stage 1: h/6 L + h/2 a2
         (a0, a1, a2, a3, a4, a5, e0, e1, e2, e3) = _riccati_vjp(
-            Ys, k, 0, h6 * L0 + hh * b0, h6 * L1 + hh * b1, h6 * L2 + hh * b2,
+            Ys, Zs, k, 0, h6 * L0 + hh * b0, h6 * L1 + hh * b1, h6 * L2 + hh * b2,
             h6 * L3 + hh * b3, h6 * L4 + hh * b4, h6 * L5 + hh * b5, par, i0)
         L0 += a0 + b0 + c0 + d0
         L1 += a1 + b1 + c1 + d1
@@ -546,7 +556,7 @@ def cre_cost_grad(
 # --------------------------------------------------------------------------------------------
 
 
-@_jit
+@_jit_inline
 def _gramian_f(
     sa: float, sb: float, par: FloatArray, i: int
 ) -> tuple[float, float, float, float, float, float]:
@@ -562,7 +572,7 @@ def _gramian_f(
     return c00, c01, v0, c11, v1, sa * v0 + sb * v1
 
 
-@_jit
+@_jit_inline
 def _gramian_vjp(
     sa: float, sb: float, wt: float, L: FloatArray, par: FloatArray, i: int, bar: FloatArray
 ) -> tuple[float, float]:
