@@ -62,14 +62,9 @@ def _information(P: FloatArray) -> FloatArray:
     return np.asarray(0.5 * (Y + Y.T))
 
 
-def _eig_info(P: FloatArray) -> tuple[float, float]:
-    """(lambda_min, lambda_max) of P^{-1}."""
-    lam = np.linalg.eigvalsh(P)
-    return 1.0 / float(lam[-1]), 1.0 / float(lam[0])
-
-
 def _finite(*arrays: Any) -> bool:
-    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+    """All entries finite (a sum is NaN or infinite as soon as one entry is)."""
+    return all(math.isfinite(float(np.sum(a))) for a in arrays)
 
 
 def _path_point(problem: PlanningProblem, ctrl: FloatArray, s: float) -> FloatArray:
@@ -117,8 +112,12 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     P_act = P0.copy()
     ts_cols = timeseries_columns(n_markers)
     plan_cols = plan_columns(problem.n_ctrl)
-    ts: dict[str, list[float]] = {c: [] for c in ts_cols}
-    plan: dict[str, list[float]] = {c: [] for c in plan_cols}
+    # rows are gathered as small arrays and turned into columns once, at the end of the run
+    plan_rows: list[FloatArray] = []
+    plan_matrices: list[FloatArray] = []
+    ts_rows: list[FloatArray] = []
+    ts_covs: list[FloatArray] = []  # (filter, consistent, actual) per step
+    no_matrix = np.full((3, 3), math.nan)
     planner_time = 0.0
     iterations = 0
     t = 0.0
@@ -131,25 +130,20 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     min_speed = math.inf
 
     def record_plan(step: LawStep, ctrl_before: FloatArray) -> None:
-        for j in range(problem.n_ctrl):
-            plan[f"ctrl_x_{j + 1}"].append(float(ctrl_before[j, 0]))
-            plan[f"ctrl_y_{j + 1}"].append(float(ctrl_before[j, 1]))
-        plan["t"].append(t)
-        plan["s"].append(s)
-        for name, value in zip(("x_hat", "y_hat", "theta_hat"), belief.mean, strict=True):
-            plan[name].append(float(value))
-        P = belief.cov
-        for name, (a, b) in _COV_ENTRIES.items():
-            plan[name].append(float(P[a, b]))
-        if step.objective is None:
-            lmin = lmax = cost = math.nan
-        else:
-            lam = np.linalg.eigvalsh(step.objective.matrix)
-            lmin, lmax, cost = float(lam[0]), float(lam[-1]), step.objective.value
-        plan["pred_lambda_min"].append(lmin)
-        plan["pred_lambda_max"].append(lmax)
-        plan["cost"].append(cost)
-        plan["energy_left"].append(problem.energy_budget - energy_spent)
+        cost = math.nan if step.objective is None else step.objective.value
+        plan_rows.append(
+            np.concatenate(
+                [
+                    (t, s),
+                    ctrl_before[:, 0],
+                    ctrl_before[:, 1],
+                    belief.mean,
+                    belief.cov[_COV_ROWS, _COV_COLS],
+                    (cost, problem.energy_budget - energy_spent),
+                ]
+            )
+        )
+        plan_matrices.append(no_matrix if step.objective is None else step.objective.matrix)
 
     def planner_update() -> None:
         nonlocal ctrl, planner_time, iterations, last_coh
@@ -166,29 +160,21 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         ctrl = step.ctrl
 
     def record_step() -> None:
-        values: dict[str, float] = {
-            "t": t,
-            "s": s,
-            "x": q_true[0],
-            "y": q_true[1],
-            "theta": q_true[2],
-            "x_hat": belief.mean[0],
-            "y_hat": belief.mean[1],
-            "theta_hat": belief.mean[2],
-        }
-        for name, (a, b) in _COV_ENTRIES.items():
-            values[name] = belief.cov[a, b]
-        values["info_lambda_min"], values["info_lambda_max"] = _eig_info(P_cons)
-        values["filter_info_lambda_min"], values["filter_info_lambda_max"] = _eig_info(belief.cov)
-        values["actual_cov_lambda_max"] = float(np.linalg.eigvalsh(P_act)[-1])
-        values["coherency_pos"] = float(np.hypot(last_coh[0], last_coh[1]))
-        values["coherency_theta"] = float(last_coh[2])
-        for i in range(n_markers):
-            values[f"z_{i + 1}"] = float(last_z[i])
-        values["omega_R"], values["omega_L"] = float(last_u[0]), float(last_u[1])
-        values["energy"] = energy_spent
-        for c in ts_cols:
-            ts[c].append(float(values[c]))
+        ts_rows.append(
+            np.concatenate(
+                [
+                    (t, s),
+                    q_true,
+                    belief.mean,
+                    belief.cov[_COV_ROWS, _COV_COLS],
+                    (math.hypot(last_coh[0], last_coh[1]), last_coh[2]),
+                    last_z,
+                    last_u,
+                    (energy_spent,),
+                ]
+            )
+        )
+        ts_covs.append(np.stack([belief.cov, P_cons, P_act]))
 
     try:
         for _ in range(cfg.preplan_iterations):
@@ -251,6 +237,8 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         status, reason = "diverged", f"{type(exc).__name__}: {exc}"
         preplanned_ctrl = locals().get("preplanned_ctrl", initial_ctrl)
 
+    timeseries = _timeseries_columns(ts_cols, ts_rows, ts_covs, n_markers)
+    plan = _plan_columns(plan_cols, plan_rows, plan_matrices, problem.n_ctrl)
     wall = time.perf_counter() - wall0
     summary = _summary(
         planner,
@@ -263,7 +251,7 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         belief,
         P_cons,
         P_act,
-        ts,
+        timeseries,
         min_speed / cfg.delta_min,
         iterations,
         wall,
@@ -271,8 +259,8 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     )
     return RunResult(
         summary=summary,
-        timeseries={c: np.asarray(v, dtype=float) for c, v in ts.items()},
-        plan={c: np.asarray(v, dtype=float) for c, v in plan.items()},
+        timeseries=timeseries,
+        plan=plan,
         markers=problem.markers.copy(),
         knots=problem.knots.copy(),
         degree=problem.degree,
@@ -281,6 +269,74 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         final_ctrl=ctrl.copy(),
         energy_budget=problem.energy_budget,
     )
+
+
+def _timeseries_columns(
+    names: tuple[str, ...],
+    rows: list[FloatArray],
+    covs: list[FloatArray],
+    n_markers: int,
+) -> dict[str, FloatArray]:
+    """Columns of ``timeseries.parquet`` from the per-step rows and covariance stacks."""
+    n = len(rows)
+    table = np.asarray(rows, dtype=float).reshape(n, 16 + n_markers + 3)
+    lam = np.linalg.eigvalsh(np.asarray(covs, dtype=float).reshape(n, 3, 3, 3))  # (n, 3, 3)
+    raw = [
+        "t",
+        "s",
+        "x",
+        "y",
+        "theta",
+        "x_hat",
+        "y_hat",
+        "theta_hat",
+        *_COV_ENTRIES,
+        "coherency_pos",
+        "coherency_theta",
+        *(f"z_{i + 1}" for i in range(n_markers)),
+        "omega_R",
+        "omega_L",
+        "energy",
+    ]
+    out = {name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(raw)}
+    out["filter_info_lambda_min"] = 1.0 / lam[:, 0, 2]
+    out["filter_info_lambda_max"] = 1.0 / lam[:, 0, 0]
+    out["info_lambda_min"] = 1.0 / lam[:, 1, 2]
+    out["info_lambda_max"] = 1.0 / lam[:, 1, 0]
+    out["actual_cov_lambda_max"] = np.ascontiguousarray(lam[:, 2, 2])
+    return {name: out[name] for name in names}
+
+
+def _plan_columns(
+    names: tuple[str, ...],
+    rows: list[FloatArray],
+    matrices: list[FloatArray],
+    n_ctrl: int,
+) -> dict[str, FloatArray]:
+    """Columns of ``plan.parquet`` from the per-update rows and the planners' matrices."""
+    n = len(rows)
+    table = np.asarray(rows, dtype=float).reshape(n, 2 + 2 * n_ctrl + 11)
+    raw = [
+        "t",
+        "s",
+        *(f"ctrl_x_{j + 1}" for j in range(n_ctrl)),
+        *(f"ctrl_y_{j + 1}" for j in range(n_ctrl)),
+        "x_hat",
+        "y_hat",
+        "theta_hat",
+        *_COV_ENTRIES,
+        "cost",
+        "energy_left",
+    ]
+    out = {name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(raw)}
+    stack = np.asarray(matrices, dtype=float).reshape(n, 3, 3)
+    lam = np.full((n, 3), math.nan)
+    known = np.isfinite(stack).all(axis=(1, 2))
+    if known.any():
+        lam[known] = np.linalg.eigvalsh(stack[known])
+    out["pred_lambda_min"] = np.ascontiguousarray(lam[:, 0])
+    out["pred_lambda_max"] = np.ascontiguousarray(lam[:, 2])
+    return {name: out[name] for name in names}
 
 
 def _summary(
@@ -294,7 +350,7 @@ def _summary(
     belief: Belief,
     P_cons: FloatArray,
     P_act: FloatArray,
-    ts: dict[str, list[float]],
+    ts: dict[str, FloatArray],
     min_speed_ratio: float,
     iterations: int,
     wall: float,
@@ -367,3 +423,5 @@ _COV_ENTRIES: dict[str, tuple[int, int]] = {
     "P_ytheta": (1, 2),
     "P_thetatheta": (2, 2),
 }
+_COV_ROWS = np.array([a for a, _ in _COV_ENTRIES.values()])
+_COV_COLS = np.array([b for _, b in _COV_ENTRIES.values()])

@@ -16,12 +16,9 @@ Time is simulation time everywhere: Rerun's ``sim_time`` timeline and MCAP's ``l
 
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 import uuid
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +26,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import BSpline
 
 from sensectl import __version__
+from sensectl.results import atomic_output
 from sensectl.runresult import RunResult
 
 __all__ = [
@@ -104,26 +102,6 @@ def view(run_dir: Path) -> None:
     from sensectl.recording.rerun import view as _view
 
     _view(run_dir)
-
-
-@contextmanager
-def atomic_output(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success fsync it and rename it to ``path``.
-
-    On any exception the temporary file is removed and ``path`` is left as it was.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def recording_metadata(result: RunResult, metadata: Mapping[str, str]) -> dict[str, str]:

@@ -17,25 +17,15 @@ from typing import Any
 import pandas as pd
 import pytest
 import tomli_w
-from typer.testing import CliRunner
+from cli_helpers import QUICK, invoke
 
 from sensectl import results
-from sensectl.cli import app
 from sensectl.report import build_report
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-QUICK = SCENARIOS / "quick.toml"
 COMMANDS = ("validate", "schema", "run", "sweep", "report", "view")
 RUN_COLUMNS = ["planner", "seed", "status", "info_lambda_min", "info_lambda_max", "err_pos",
                "energy", "wall_s"]
-
-
-def invoke(*args: str | Path) -> Any:
-    """Run the CLI in-process; an unexpected exception fails the test with its traceback."""
-    result = CliRunner().invoke(app, [str(a) for a in args])
-    if result.exception is not None and not isinstance(result.exception, SystemExit):
-        raise result.exception
-    return result
 
 
 def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:

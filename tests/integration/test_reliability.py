@@ -22,25 +22,13 @@ import pandas as pd
 import psutil
 import pytest
 import tomli_w
-from typer.testing import CliRunner
+from cli_helpers import QUICK, SEEDS, comparable, invoke, mtimes, reference_dir
 
 from sensectl import results
-from sensectl.cli import app
-from sensectl.runresult import TIMING_COLUMNS
 from sensectl.sweep import CRASH_ENV, FolderLock
 
-QUICK = Path(__file__).resolve().parents[2] / "scenarios" / "quick.toml"
-SEEDS = 2  # 2 seeds x 3 planners = 6 runs of about 1 s
 #: Generous bound [s] on waiting for a subprocess event on a loaded 2-core machine.
 PATIENCE = 120.0
-
-
-def invoke(*args: str) -> Any:
-    """Run the CLI in-process; an unexpected exception fails the test with its traceback."""
-    result = CliRunner().invoke(app, list(args))
-    if result.exception is not None and not isinstance(result.exception, SystemExit):
-        raise result.exception
-    return result
 
 
 def sweep_args(out: Path, jobs: int = 2, scenario: Path = QUICK) -> list[str]:
@@ -48,17 +36,8 @@ def sweep_args(out: Path, jobs: int = 2, scenario: Path = QUICK) -> list[str]:
             "--quiet", "--out", str(out)]
 
 
-def comparable(frame: pd.DataFrame) -> pd.DataFrame:
-    drop = [c for c in frame.columns if c in TIMING_COLUMNS or c.endswith("_s")]
-    return frame.drop(columns=drop).reset_index(drop=True)
-
-
 def summary(root: Path) -> pd.DataFrame:
     return pd.read_parquet(root / results.SUMMARY)
-
-
-def mtimes(root: Path) -> dict[Path, int]:
-    return {p: p.stat().st_mtime_ns for p in (root / "runs").rglob(results.RUN_SUMMARY)}
 
 
 def wait_for(condition: Any, what: str, timeout: float = PATIENCE) -> None:
@@ -67,22 +46,6 @@ def wait_for(condition: Any, what: str, timeout: float = PATIENCE) -> None:
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out waiting for {what}")
         time.sleep(0.05)
-
-
-def reference_dir(factory: pytest.TempPathFactory) -> Path:
-    """An uninterrupted sweep of quick.toml on 2 process workers, made once per session.
-
-    Shared with the other sweep test modules through the session's base temporary folder
-    (the sweep is deterministic: whichever module makes it first, the folder is the same);
-    an incomplete folder is simply resumed.
-    """
-    out = factory.getbasetemp() / "quick-reference"
-    manifest = out / "manifest.json"
-    if not (manifest.exists() and json.loads(manifest.read_text()).get("status") == "complete"):
-        result = invoke("sweep", str(QUICK), "--seeds", str(SEEDS), "--jobs", "2",
-                        "--no-record", "--quiet", "--out", str(out))
-        assert result.exit_code == 0, result.output
-    return out
 
 
 @pytest.fixture(scope="module")

@@ -20,26 +20,15 @@ import numpy as np
 import pandas as pd
 import pytest
 import tomli_w
-from typer.testing import CliRunner
+from cli_helpers import QUICK, SEEDS, comparable, invoke, mtimes, reference_dir
 
 from sensectl import results
-from sensectl.cli import app
 from sensectl.config import RunConfig
-from sensectl.runresult import SUMMARY_COLUMNS, TIMING_COLUMNS, RunResult
+from sensectl.runresult import SUMMARY_COLUMNS, RunResult
 from sensectl.scenario import load_scenario
 from sensectl.sweep import Task, execute
 
-QUICK = Path(__file__).resolve().parents[2] / "scenarios" / "quick.toml"
 #: Seeds of the reference sweep: 2 seeds x 3 planners = 6 runs.
-SEEDS = 2
-
-
-def invoke(*args: str) -> Any:
-    """Run the CLI in-process; an unexpected exception fails the test with its traceback."""
-    result = CliRunner().invoke(app, list(args))
-    if result.exception is not None and not isinstance(result.exception, SystemExit):
-        raise result.exception
-    return result
 
 
 def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:
@@ -54,35 +43,9 @@ def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:
     return path
 
 
-def comparable(frame: pd.DataFrame) -> pd.DataFrame:
-    """The summary without timing columns (wall_s, ms_per_iteration, anything ending in _s)."""
-    drop = [c for c in frame.columns if c in TIMING_COLUMNS or c.endswith("_s")]
-    return frame.drop(columns=drop).reset_index(drop=True)
-
-
 def sweep(out: Path, *extra: str, scenario: Path = QUICK) -> Any:
     return invoke("sweep", str(scenario), "--seeds", str(SEEDS), "--no-record", "--quiet",
                   "--out", str(out), *extra)
-
-
-def mtimes(root: Path) -> dict[Path, int]:
-    return {p: p.stat().st_mtime_ns for p in (root / "runs").rglob(results.RUN_SUMMARY)}
-
-
-def reference_dir(factory: pytest.TempPathFactory) -> Path:
-    """An uninterrupted sweep of quick.toml on 2 process workers, made once per session.
-
-    Shared with the other sweep test modules through the session's base temporary folder
-    (the sweep is deterministic: whichever module makes it first, the folder is the same);
-    an incomplete folder is simply resumed.
-    """
-    out = factory.getbasetemp() / "quick-reference"
-    manifest = out / "manifest.json"
-    if not (manifest.exists() and json.loads(manifest.read_text()).get("status") == "complete"):
-        result = invoke("sweep", str(QUICK), "--seeds", str(SEEDS), "--jobs", "2",
-                        "--no-record", "--quiet", "--out", str(out))
-        assert result.exit_code == 0, result.output
-    return out
 
 
 @pytest.fixture(scope="module")

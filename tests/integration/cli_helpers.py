@@ -1,0 +1,53 @@
+"""Helpers shared by the CLI, sweep and reliability tests (one copy, imported by each)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from sensectl import results
+from sensectl.cli import app
+from sensectl.runresult import TIMING_COLUMNS
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+QUICK = SCENARIOS / "quick.toml"
+SEEDS = 2  # 2 seeds x 3 planners = 6 runs of about 1 s
+
+
+def invoke(*args: str | Path) -> Any:
+    """Run the CLI in-process; an unexpected exception fails the test with its traceback."""
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result
+
+
+def comparable(frame: pd.DataFrame) -> pd.DataFrame:
+    """The summary without timing columns (wall_s, ms_per_iteration, anything ending in _s)."""
+    drop = [c for c in frame.columns if c in TIMING_COLUMNS or c.endswith("_s")]
+    return frame.drop(columns=drop).reset_index(drop=True)
+
+
+def mtimes(root: Path) -> dict[Path, int]:
+    return {p: p.stat().st_mtime_ns for p in (root / "runs").rglob(results.RUN_SUMMARY)}
+
+
+def reference_dir(factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted sweep of quick.toml on 2 process workers, made once per session.
+
+    Shared by the sweep test modules through the session's base temporary folder (the sweep is
+    deterministic: whichever module makes it first, the folder is the same); an incomplete
+    folder is simply resumed.
+    """
+    out = factory.getbasetemp() / "quick-reference"
+    manifest = out / "manifest.json"
+    if not (manifest.exists() and json.loads(manifest.read_text()).get("status") == "complete"):
+        result = invoke("sweep", str(QUICK), "--seeds", str(SEEDS), "--jobs", "2",
+                        "--no-record", "--quiet", "--out", str(out))
+        assert result.exit_code == 0, result.output
+    return out
