@@ -57,14 +57,9 @@ def streams(entropy: int, seed: int) -> tuple[np.random.Generator, ...]:
     )
 
 
-def _information(P: FloatArray) -> FloatArray:
-    Y = np.linalg.solve(P, np.eye(P.shape[0]))
-    return np.asarray(0.5 * (Y + Y.T))
-
-
 def _finite(*arrays: Any) -> bool:
     """All entries finite (a sum is NaN or infinite as soon as one entry is)."""
-    return all(math.isfinite(float(np.sum(a))) for a in arrays)
+    return math.isfinite(sum(float(a.sum()) for a in arrays))
 
 
 def _path_point(problem: PlanningProblem, ctrl: FloatArray, s: float) -> FloatArray:
@@ -149,7 +144,7 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         nonlocal ctrl, planner_time, iterations, last_coh
         tic = time.perf_counter()
         step = law_step(
-            problem, plan_obj, ctrl, s, belief.mean, _information(belief.cov), energy_spent
+            problem, plan_obj, ctrl, s, belief.mean, ekf.information(belief.cov), energy_spent
         )
         planner_time += time.perf_counter() - tic
         iterations += 1

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
@@ -31,6 +32,17 @@ class Belief(NamedTuple):
 
 def symmetrize(P: FloatArray) -> FloatArray:
     return np.asarray(0.5 * (P + P.T))
+
+
+@nb.njit(cache=True)
+def _spd_inverse(P: FloatArray) -> FloatArray:
+    Y = np.linalg.solve(P, np.eye(P.shape[0]))
+    return 0.5 * (Y + Y.T)
+
+
+def information(P: FloatArray) -> FloatArray:
+    """P^{-1} of a covariance by a linear solve (compiled: called once per planner update)."""
+    return np.asarray(_spd_inverse(np.ascontiguousarray(P, dtype=np.float64)))
 
 
 def covariance_predict(P: FloatArray, F: FloatArray, Q: FloatArray) -> FloatArray:

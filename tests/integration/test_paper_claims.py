@@ -25,6 +25,7 @@ SEEDS = 12  # fewer than the paper's 40: enough for p < 0.05 at the effect sizes
 ALPHA = 0.05
 NEES_FACTOR = 2.0  # issue: mean NEES within a factor of 2 of 3
 RATIO_MIN = 1.5  # issue: CRE lambda_min at least 1.5x OG's (median over seeds)
+RTOL_BUDGET = 0.005  # issue: every planner spends the budget within 0.5 %
 
 
 def _summary(args: tuple[RunConfig, str, int]) -> dict[str, object]:
@@ -70,3 +71,7 @@ def test_table1_cre_lambda_min_at_least_one_and_a_half_times_og() -> None:
         _metric(runs["og"], "info_lambda_min")
     )
     assert ratio >= RATIO_MIN
+    for rows in runs.values():
+        energy = _metric(rows, "energy")
+        assert np.all(np.abs(energy - base.path.energy) <= RTOL_BUDGET * base.path.energy)
+        assert np.all(_metric(rows, "min_speed_ratio") > 1.0)
