@@ -236,17 +236,25 @@ def _sweep_seconds(n_seeds: int, jobs: int) -> float:
 
 
 def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
+    """Fig. 2's sweep (40 seeds x 3 planners, 2 workers) and the 1 -> 2 worker speed-up.
+
+    The speed-up sweeps alternate 1 and 2 workers (twice, minima kept), so that a change of
+    the machine's load between them biases neither side.
+    """
     try:
         import sensectl.sweep  # noqa: F401
     except ImportError:
         return {}
-    seeds = n_seeds or (4 if quick else 40)
-    two = _sweep_seconds(seeds, 2)
-    one = _sweep_seconds(seeds, 1)
-    figures: Figures = {"sweep_seeds": seeds, "sweep_1_worker_s": one, "sweep_2_workers_s": two,
-                        "speedup_2_workers": one / two}
-    if seeds == 40:
-        figures["fig2_sweep_s"] = two
+    figures: Figures = {}
+    if not quick:
+        figures["fig2_sweep_s"] = _sweep_seconds(40, 2)
+    seeds = n_seeds or (4 if quick else 12)
+    one = two = float("inf")
+    for _ in range(1 if quick else 2):
+        two = min(two, _sweep_seconds(seeds, 2))
+        one = min(one, _sweep_seconds(seeds, 1))
+    figures.update(sweep_seeds=seeds, sweep_1_worker_s=one, sweep_2_workers_s=two,
+                   speedup_2_workers=one / two)
     return figures
 
 
@@ -312,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rss-seeds", type=int, default=200,
                         help="seeds of the long sweep for --rss (default 200: 600 runs)")
     parser.add_argument("--seeds", type=int, default=None,
-                        help="seeds of the worker-scaling sweep (default 40, or 4 with --quick)")
+                        help="seeds of the worker-scaling sweeps (default 12, or 4 with --quick)")
     parser.add_argument("--no-jit", action="store_true",
                         help="skip the JIT compile/cache-load subprocesses")
     args = parser.parse_args(argv)

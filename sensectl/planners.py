@@ -227,11 +227,16 @@ def law_step(
 
     Task 4's measure comes from ``planner.objective``; everything else is one compiled call,
     :func:`sensectl.core.kernels.law`: tasks 1-3 (coherency, regularity while U > 0, energy)
-    composed by strict priority, plus the capped ascent of log J in their null space. Equal up
+    composed by strict priority, plus the ascent of log J in their null space, capped at
+    ``step_cap`` times the fraction of the energy budget left. Equal up
     to rounding to composing ``information.coherency``/``regularity``/``energy`` with
     ``tasks.prioritized_velocity`` (``tests/unit/test_kernels.py`` checks it).
     """
     cfg = problem.cfg
+    energy_left = problem.energy_budget - energy_spent
+    # The ascent's cap shrinks with the budget left: near the end of the path a fixed-size move
+    # of the last control points kinks the short remaining path and overspends the budget.
+    step_cap = cfg.step_cap * min(1.0, max(0.0, energy_left / problem.energy_budget))
     objective = planner.objective(problem, ctrl, s_t, info)
     ascend = objective is not None and objective.value > 0.0
     gradient = np.zeros(2 * problem.n_ctrl)
@@ -246,7 +251,7 @@ def law_step(
         int(problem.degree),
         float(s_t),
         np.ascontiguousarray(q_hat, dtype=np.float64),
-        float(problem.energy_budget - energy_spent),
+        float(energy_left),
         problem.T_inv,
         problem.M,
         float(cfg.delta_min),
@@ -258,7 +263,7 @@ def law_step(
         float(cfg.gain_energy),
         float(cfg.period),
         float(cfg.gain_information),
-        float(cfg.step_cap),
+        float(step_cap),
         gradient,
         value,
         ascend,

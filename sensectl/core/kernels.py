@@ -15,7 +15,7 @@ How the information gradients are obtained
 The reference pushes forward sensitivities dY/dp (2N of them) through classical RK4 on
 ``n_steps`` uniform steps over [s_t, 1] (eq. 19). Here the same fixed-step scheme is
 differentiated in *reverse* (a discrete adjoint): one forward RK4 sweep stores the four stage
-states of every step, the Schatten norm gives the terminal cotangent
+states of every step (and the products it reuses), the Schatten norm gives the terminal cotangent
 Lambda = dJ/dY(1) = sum_i w_i v_i v_i^T, and one backward sweep through the stages carries Lambda
 back, accumulating at every RK4 node the derivative of J with respect to the path sample
 (gamma, gamma') there; these 4 numbers per node are finally projected on the ``degree + 1`` control
@@ -59,7 +59,8 @@ def _jit(fn: _F) -> _F:
 
 
 def _jit_inline(fn: _F) -> _F:
-    """:func:`_jit` inlined at numba IR level, so a constant degree at the call site unrolls."""
+    """:func:`_jit` inlined at numba IR level: the small hot helpers, and the degree-generic
+    bodies, whose loops unroll when the call site passes the constant degree 3."""
     return cast(
         _F, nb.njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")(fn)
     )
@@ -269,7 +270,8 @@ def _riccati_f(
 
     A_s = [[0, 0, -y'], [0, 0, x'], [0, 0, 0]] so (Y A_s)[:, 2] = r = -y' Y[:, 0] + x' Y[:, 1];
     Y Q_s Y = alpha z z^T + beta (z y2^T + y2 z^T) + gamma y2 y2^T = p z^T + q y2^T with
-    z = Y g, y2 = Y e3, p = alpha z + beta y2, q = beta z + gamma y2.
+    z = Y g, y2 = Y e3, p = alpha z + beta y2, q = beta z + gamma y2. Evaluated at node i;
+    stores (z, p, q) in Zs[k, st] for the backward sweep.
     """
     dx = par[i, _DX]
     dy = par[i, _DY]
@@ -316,9 +318,9 @@ def _riccati_vjp(
     """Reverse-mode derivative of one RK4 stage slope f(Y, gamma_i, gamma'_i) of eq. (7).
 
     For the symmetric cotangent Lambda (6 entries) of the slope at stage state Y = Ys[k, st],
-    returns a = (df/dY)^T Lambda = -(A Lambda + Lambda A^T) - (Z Q + Q Z^T), Z = Lambda Y
-    (6 entries), followed by d<Lambda, f>/d(x, y, x', y') at node i (4 numbers). Uses
-    Z Q_s = (Lambda p) g^T + (Lambda q) e3^T with p, q of :func:`_riccati_f`.
+    returns the 6 unique entries of a = (df/dY)^T Lambda = -(A Lambda + Lambda A^T)
+    - (Z Q + Q Z^T) with Z = Lambda Y, followed by d<Lambda, f>/d(x, y, x', y') at node i
+    (4 numbers). Uses Z Q_s = (Lambda p) g^T + (Lambda q) e3^T with z, p, q = Zs[k, st].
     """
     y00 = Ys[k, st, 0]
     y01 = Ys[k, st, 1]
@@ -328,9 +330,6 @@ def _riccati_vjp(
     y22 = Ys[k, st, 5]
     dx = par[i, _DX]
     dy = par[i, _DY]
-    al = par[i, _ALPHA]
-    be = par[i, _BETA]
-    ga = par[i, _GAMMA]
     inv_n2 = par[i, _INV_N2]
     z0 = Zs[k, st, 0]
     z1 = Zs[k, st, 1]
@@ -421,7 +420,8 @@ def cre_cost_grad(
     par = np.empty((n_nodes, _N_PAR))
     _rk4_nodes(ctrl, knots, degree, s_t, 0.5 * h, markers, R_inv, W, speed, span, B, par)
 
-    # forward sweep, storing the four stage states of every step
+    # forward sweep, storing the four stage states of every step: stage st is evaluated at
+    # node 2k + (st + 1) // 2 and at Y + c_st K_{st-1}, c = (0, h/2, h/2, h)
     Ys = np.empty((n_steps, 4, 6))
     Zs = np.empty((n_steps, 4, 9))
     y00 = Y_start[0, 0]
@@ -433,59 +433,38 @@ def cre_cost_grad(
     hh = 0.5 * h
     h6 = h / 6.0
     for k in range(n_steps):
-        i0 = 2 * k
-        Ys[k, 0, 0] = y00
-        Ys[k, 0, 1] = y01
-        Ys[k, 0, 2] = y02
-        Ys[k, 0, 3] = y11
-        Ys[k, 0, 4] = y12
-        Ys[k, 0, 5] = y22
-        a0, a1, a2, a3, a4, a5 = _riccati_f(y00, y01, y02, y11, y12, y22, par, i0, Zs, k, 0)
-        u0 = y00 + hh * a0
-        u1 = y01 + hh * a1
-        u2 = y02 + hh * a2
-        u3 = y11 + hh * a3
-        u4 = y12 + hh * a4
-        u5 = y22 + hh * a5
-        Ys[k, 1, 0] = u0
-        Ys[k, 1, 1] = u1
-        Ys[k, 1, 2] = u2
-        Ys[k, 1, 3] = u3
-        Ys[k, 1, 4] = u4
-        Ys[k, 1, 5] = u5
-        b0, b1, b2, b3, b4, b5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 1, Zs, k, 1)
-        u0 = y00 + hh * b0
-        u1 = y01 + hh * b1
-        u2 = y02 + hh * b2
-        u3 = y11 + hh * b3
-        u4 = y12 + hh * b4
-        u5 = y22 + hh * b5
-        Ys[k, 2, 0] = u0
-        Ys[k, 2, 1] = u1
-        Ys[k, 2, 2] = u2
-        Ys[k, 2, 3] = u3
-        Ys[k, 2, 4] = u4
-        Ys[k, 2, 5] = u5
-        c0, c1, c2, c3, c4, c5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 1, Zs, k, 2)
-        u0 = y00 + h * c0
-        u1 = y01 + h * c1
-        u2 = y02 + h * c2
-        u3 = y11 + h * c3
-        u4 = y12 + h * c4
-        u5 = y22 + h * c5
-        Ys[k, 3, 0] = u0
-        Ys[k, 3, 1] = u1
-        Ys[k, 3, 2] = u2
-        Ys[k, 3, 3] = u3
-        Ys[k, 3, 4] = u4
-        Ys[k, 3, 5] = u5
-        d0, d1, d2, d3, d4, d5 = _riccati_f(u0, u1, u2, u3, u4, u5, par, i0 + 2, Zs, k, 3)
-        y00 = y00 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-        y01 = y01 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        y02 = y02 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        y11 = y11 + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-        y12 = y12 + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-        y22 = y22 + h6 * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+        k0 = k1 = k2 = k3 = k4 = k5 = 0.0
+        s0 = s1 = s2 = s3 = s4 = s5 = 0.0
+        for st in range(4):
+            c = 0.0 if st == 0 else (h if st == 3 else hh)
+            u0 = y00 + c * k0
+            u1 = y01 + c * k1
+            u2 = y02 + c * k2
+            u3 = y11 + c * k3
+            u4 = y12 + c * k4
+            u5 = y22 + c * k5
+            Ys[k, st, 0] = u0
+            Ys[k, st, 1] = u1
+            Ys[k, st, 2] = u2
+            Ys[k, st, 3] = u3
+            Ys[k, st, 4] = u4
+            Ys[k, st, 5] = u5
+            k0, k1, k2, k3, k4, k5 = _riccati_f(
+                u0, u1, u2, u3, u4, u5, par, 2 * k + (st + 1) // 2, Zs, k, st
+            )
+            wk = 1.0 if st == 0 or st == 3 else 2.0
+            s0 += wk * k0
+            s1 += wk * k1
+            s2 += wk * k2
+            s3 += wk * k3
+            s4 += wk * k4
+            s5 += wk * k5
+        y00 = y00 + h6 * s0
+        y01 = y01 + h6 * s1
+        y02 = y02 + h6 * s2
+        y11 = y11 + h6 * s3
+        y12 = y12 + h6 * s4
+        y22 = y22 + h6 * s5
 
     M = np.empty((3, 3))
     M[0, 0] = y00 + Y_add[0, 0]
@@ -499,55 +478,43 @@ def cre_cost_grad(
     M[2, 1] = M[1, 2]
     value, Lm = _schatten_cotangent(M, mu)
 
-    # backward sweep: L = dJ/dY_k (six scalars), stage cotangents, per-node path cotangents.
-    # Node 2k+2 collects stage 4 of step k and stage 1 of step k+1 (carried in e0..e3).
+    # backward sweep: L = dJ/dY_k (six scalars) through the stages in reverse; the cotangent
+    # of stage st's slope is w_st L + c_{st+1} a_{st+1} (w = h/6, h/3, h/3, h/6; c as above)
     L0 = Lm[0, 0]
     L1 = Lm[0, 1]
     L2 = Lm[0, 2]
     L3 = Lm[1, 1]
     L4 = Lm[1, 2]
     L5 = Lm[2, 2]
-    bar = np.empty((n_nodes, 4))
+    bar = np.zeros((n_nodes, 4))
     h3 = h / 3.0
-    e0 = 0.0
-    e1 = 0.0
-    e2 = 0.0
-    e3 = 0.0
     for k in range(n_steps - 1, -1, -1):
-        i0 = 2 * k
-        # stage 4: cotangent h/6 L
-        (d0, d1, d2, d3, d4, d5, n0, n1, n2, n3) = _riccati_vjp(
-            Ys, Zs, k, 3, h6 * L0, h6 * L1, h6 * L2, h6 * L3, h6 * L4, h6 * L5, par, i0 + 2)
-        bar[i0 + 2, 0] = e0 + n0
-        bar[i0 + 2, 1] = e1 + n1
-        bar[i0 + 2, 2] = e2 + n2
-        bar[i0 + 2, 3] = e3 + n3
-        # stage 3: h/3 L + h a4
-        (c0, c1, c2, c3, c4, c5, m0, m1, m2, m3) = _riccati_vjp(
-            Ys, Zs, k, 2, h3 * L0 + h * d0, h3 * L1 + h * d1, h3 * L2 + h * d2,
-            h3 * L3 + h * d3, h3 * L4 + h * d4, h3 * L5 + h * d5, par, i0 + 1)
-        # stage 2: h/3 L + h/2 a3
-        (b0, b1, b2, b3, b4, b5, o0, o1, o2, o3) = _riccati_vjp(
-            Ys, Zs, k, 1, h3 * L0 + hh * c0, h3 * L1 + hh * c1, h3 * L2 + hh * c2,
-            h3 * L3 + hh * c3, h3 * L4 + hh * c4, h3 * L5 + hh * c5, par, i0 + 1)
-        bar[i0 + 1, 0] = m0 + o0
-        bar[i0 + 1, 1] = m1 + o1
-        bar[i0 + 1, 2] = m2 + o2
-        bar[i0 + 1, 3] = m3 + o3
-        # stage 1: h/6 L + h/2 a2
-        (a0, a1, a2, a3, a4, a5, e0, e1, e2, e3) = _riccati_vjp(
-            Ys, Zs, k, 0, h6 * L0 + hh * b0, h6 * L1 + hh * b1, h6 * L2 + hh * b2,
-            h6 * L3 + hh * b3, h6 * L4 + hh * b4, h6 * L5 + hh * b5, par, i0)
-        L0 += a0 + b0 + c0 + d0
-        L1 += a1 + b1 + c1 + d1
-        L2 += a2 + b2 + c2 + d2
-        L3 += a3 + b3 + c3 + d3
-        L4 += a4 + b4 + c4 + d4
-        L5 += a5 + b5 + c5 + d5
-    bar[0, 0] = e0
-    bar[0, 1] = e1
-    bar[0, 2] = e2
-    bar[0, 3] = e3
+        a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+        t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+        for st in range(3, -1, -1):
+            w = h6 if st == 0 or st == 3 else h3
+            c = 0.0 if st == 3 else (h if st == 2 else hh)
+            i = 2 * k + (st + 1) // 2
+            a0, a1, a2, a3, a4, a5, g0, g1, g2, g3 = _riccati_vjp(
+                Ys, Zs, k, st, w * L0 + c * a0, w * L1 + c * a1, w * L2 + c * a2,
+                w * L3 + c * a3, w * L4 + c * a4, w * L5 + c * a5, par, i,
+            )
+            bar[i, 0] += g0
+            bar[i, 1] += g1
+            bar[i, 2] += g2
+            bar[i, 3] += g3
+            t0 += a0
+            t1 += a1
+            t2 += a2
+            t3 += a3
+            t4 += a4
+            t5 += a5
+        L0 += t0
+        L1 += t1
+        L2 += t2
+        L3 += t3
+        L4 += t4
+        L5 += t5
     return value, _project(span, B, bar, n_ctrl, degree), M
 
 
@@ -1152,40 +1119,55 @@ def law(
     n_ctrl = ctrl.shape[0]
     n = 2 * n_ctrl
     q, J1 = _coherency(ctrl, knots, degree, s_t)
-    o1 = q - q_hat
+    o1 = np.empty(3)
+    for a in range(3):
+        o1[a] = q[a] - q_hat[a]
     o1[2] = np.pi - ((np.pi - o1[2]) % (2.0 * np.pi))
     E, dE, U, dU = _quadrature_terms(
         ctrl, knots, degree, s_t, T_inv, M, delta_min, delta_max, gl_x, gl_w, True, True
     )
     o3 = E - energy_left
     active = U > 0.0
-    K = 5 if active else 4
-    J_all = np.empty((K, n))
-    xdot = np.empty(K)
+    n_rows = 5 if active else 4
+    J_all = np.empty((n_rows, n))
+    xdot = np.empty(n_rows)
     rows = np.empty(4 if active else 3, dtype=np.int64)
     for a in range(3):
-        J_all[a] = J1[a]
+        for b in range(n):
+            J_all[a, b] = J1[a, b]
         xdot[a] = -gain_coherency * o1[a]
     rows[0] = 0
     rows[1] = 3
     r = 3
     if active:
-        J_all[r] = dU
+        for b in range(n):
+            J_all[r, b] = dU[b]
         xdot[r] = -gain_regularity * U
         r += 1
         rows[2] = r
-    J_all[r] = dE
+    for b in range(n):
+        J_all[r, b] = dE[b]
     xdot[r] = -gain_energy * o3
     rows[rows.shape[0] - 1] = r + 1
     u, N, kept = _prioritized(J_all, xdot, rows, 1e-8, 1e-10)
-    step = period * u
+    # step = period u (+ the capped ascent period K_4 N_3 grad J / J)
+    step = np.empty(n)
+    for b in range(n):
+        step[b] = period * u[b]
     if use_information:
-        d = info_gradient / info_value
-        ascent = period * gain_information * (N @ d)
-        norm = math.sqrt(np.sum(ascent * ascent))
-        if norm > step_cap:
-            ascent *= step_cap / norm
-        step = step + ascent
+        scale = period * gain_information
+        ascent = np.empty(n)
+        norm2 = 0.0
+        for b in range(n):
+            acc = 0.0
+            for e in range(n):
+                acc += N[b, e] * (info_gradient[e] / info_value)
+            ascent[b] = scale * acc
+            norm2 += ascent[b] * ascent[b]
+        norm = math.sqrt(norm2)
+        shrink = step_cap / norm if norm > step_cap else 1.0
+        for b in range(n):
+            step[b] += ascent[b] * shrink
     new_ctrl = np.empty((n_ctrl, 2))
     for j in range(n_ctrl):
         new_ctrl[j, 0] = ctrl[j, 0] + step[j]

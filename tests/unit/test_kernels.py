@@ -441,11 +441,13 @@ def reference_law_step(
         kept.insert(1, False)
     objective = reference_objective(problem, planner, ctrl, s_t, info)
     step = dt * u
+    # the cap shrinks with the fraction of the budget left (planners.law_step)
+    cap = cfg.step_cap * min(1.0, max(0.0, 1.0 - energy_spent / problem.energy_budget))
     if objective is not None and objective.value > 0.0:
         ascent = dt * cfg.gain_information * (N @ (objective.gradient / objective.value))
         norm = float(np.linalg.norm(ascent))
-        if norm > cfg.step_cap:
-            ascent *= cfg.step_cap / norm
+        if norm > cap:
+            ascent *= cap / norm
         step = step + ascent
     new_ctrl = from_params(to_params(ctrl) + step)
     return LawStep(new_ctrl, o1, float(U), float(o3), objective, tuple(kept))
