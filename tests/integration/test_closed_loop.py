@@ -16,9 +16,7 @@ from sensectl.runresult import SUMMARY_COLUMNS, TIMING_COLUMNS, plan_columns, ti
 from sensectl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
-RTOL_BUDGET = 0.01  # quick.toml is coarse (dt = 0.02, a 3 s path): the zero-order hold of the
-#   last steps over the final turn costs up to ~1 %; table1 (dt = 0.01) stays within 1e-5, and
-#   the issue's 0.5 % is checked there by the slow test
+RTOL_BUDGET = 0.005  # issue: every planner spends the budget within 0.5 %
 COHERENCY_MAX = 0.25  # [m] the spline at s_t stays near the estimate after the first second
 
 
