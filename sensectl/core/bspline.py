@@ -45,7 +45,7 @@ def basis_matrix(knots: FloatArray, degree: int, s: FloatArray, nu: int = 0) -> 
     spline = BSpline(knots, np.eye(n_ctrl), degree, extrapolate=False)
     s = np.clip(np.asarray(s, dtype=float), knots[0], knots[-1])
     out = spline(s, nu=nu)
-    return np.nan_to_num(np.asarray(out, dtype=float))
+    return np.asarray(np.nan_to_num(np.asarray(out, dtype=np.float64)), dtype=np.float64)
 
 
 @nb.njit(cache=True)
