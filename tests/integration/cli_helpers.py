@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 import pytest
+import tomli_w
 from typer.testing import CliRunner
 
 from sensectl import results
@@ -51,3 +53,15 @@ def reference_dir(factory: pytest.TempPathFactory) -> Path:
                         "--no-record", "--quiet", "--out", str(out))
         assert result.exit_code == 0, result.output
     return out
+
+
+def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:
+    """quick.toml with ``{"section.field": value}`` / ``{"field": value}`` changes applied
+    (``sweep={...}`` sets the grid)."""
+    data = tomllib.loads(QUICK.read_text())
+    for key, value in changes.items():
+        section, _, field = key.rpartition(".")
+        (data.setdefault(section, {}) if section else data)[field] = value
+    path = tmp_path / f"{stem}.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path

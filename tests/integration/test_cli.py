@@ -10,14 +10,12 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 import pytest
-import tomli_w
-from cli_helpers import QUICK, invoke
+from cli_helpers import QUICK, derived, invoke
 
 from sensectl import results
 from sensectl.report import build_report
@@ -26,18 +24,6 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 COMMANDS = ("validate", "schema", "run", "sweep", "report", "view")
 RUN_COLUMNS = ["planner", "seed", "status", "info_lambda_min", "info_lambda_max", "err_pos",
                "energy", "wall_s"]
-
-
-def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:
-    """quick.toml with ``{"section.field": value}`` / ``{"field": value}`` changes applied
-    (``sweep={...}`` sets the grid)."""
-    data = tomllib.loads(QUICK.read_text())
-    for key, value in changes.items():
-        section, _, field = key.rpartition(".")
-        (data.setdefault(section, {}) if section else data)[field] = value
-    path = tmp_path / f"{stem}.toml"
-    path.write_text(tomli_w.dumps(data))
-    return path
 
 
 def assert_bad_input(result: Any, *fragments: str) -> list[str]:

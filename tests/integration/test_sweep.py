@@ -10,7 +10,6 @@ from __future__ import annotations
 import gc
 import json
 import shutil
-import tomllib
 import weakref
 from concurrent.futures import Future
 from pathlib import Path
@@ -19,28 +18,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
-import tomli_w
-from cli_helpers import QUICK, SEEDS, comparable, invoke, mtimes, reference_dir
+from cli_helpers import QUICK, SEEDS, comparable, derived, invoke, mtimes, reference_dir
 
 from sensectl import results
 from sensectl.config import RunConfig
 from sensectl.runresult import SUMMARY_COLUMNS, RunResult
 from sensectl.scenario import load_scenario
 from sensectl.sweep import Task, execute
-
-#: Seeds of the reference sweep: 2 seeds x 3 planners = 6 runs.
-
-
-def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:
-    """quick.toml with ``{"section.field": value}`` / ``{"field": value}`` changes applied
-    (``sweep={...}`` sets the grid)."""
-    data = tomllib.loads(QUICK.read_text())
-    for key, value in changes.items():
-        section, _, field = key.rpartition(".")
-        (data.setdefault(section, {}) if section else data)[field] = value
-    path = tmp_path / f"{stem}.toml"
-    path.write_text(tomli_w.dumps(data))
-    return path
 
 
 def sweep(out: Path, *extra: str, scenario: Path = QUICK) -> Any:
