@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.config import RunConfig
-from sensectl.core import bspline, ekf, information, unicycle
+from sensectl.core import bspline, ekf, kernels, unicycle
 from sensectl.core import markers as mk
 from sensectl.core.ekf import Belief
 from sensectl.initial_paths import random_path, straight_path
@@ -180,6 +180,7 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         )
         ts_covs.append(np.stack([belief.cov, P_cons, P_act]))
 
+    preplanned_ctrl = initial_ctrl  # replaced when pre-planning completes
     try:
         for _ in range(cfg.preplan_iterations):
             planner_update()
@@ -233,16 +234,14 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
             if s < 1.0 and k % steps_per_update == 0 and not final:
                 planner_update()
             else:
-                q_gamma, _ = information.coherency(ctrl, problem.knots, problem.degree, s)
+                q_gamma, _ = kernels.coherency(ctrl, problem.knots, problem.degree, s)
                 last_coh = q_gamma - belief.mean
                 last_coh[2] = float(unicycle.wrap_angle(last_coh[2]))
             record_step()
     except Diverged as exc:
         status, reason = "diverged", str(exc)
-        preplanned_ctrl = locals().get("preplanned_ctrl", initial_ctrl)
     except (np.linalg.LinAlgError, FloatingPointError, ValueError, ZeroDivisionError) as exc:
         status, reason = "diverged", f"{type(exc).__name__}: {exc}"
-        preplanned_ctrl = locals().get("preplanned_ctrl", initial_ctrl)
 
     timeseries = _timeseries_columns(ts_cols, ts_rows, ts_covs, n_markers)
     plan = _plan_columns(plan_cols, plan_rows, plan_matrices, problem.n_ctrl)
