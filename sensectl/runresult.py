@@ -47,6 +47,11 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "ms_per_iteration",
 )
 
+#: The filter covariance's six unique entries, as they are named in every table.
+COV_COLUMNS: tuple[str, ...] = ("P_xx", "P_xy", "P_xtheta", "P_yy", "P_ytheta", "P_thetatheta")
+#: The filter belief: its mean and covariance (time series and plan rows share these names).
+BELIEF_COLUMNS: tuple[str, ...] = ("x_hat", "y_hat", "theta_hat", *COV_COLUMNS)
+
 #: Columns of ``timeseries.parquet`` before the per-marker ``z_1 .. z_m``.
 TIMESERIES_BASE: tuple[str, ...] = (
     "t",
@@ -54,15 +59,7 @@ TIMESERIES_BASE: tuple[str, ...] = (
     "x",
     "y",
     "theta",
-    "x_hat",
-    "y_hat",
-    "theta_hat",
-    "P_xx",
-    "P_xy",
-    "P_xtheta",
-    "P_yy",
-    "P_ytheta",
-    "P_thetatheta",
+    *BELIEF_COLUMNS,
     "info_lambda_min",
     "info_lambda_max",
     "filter_info_lambda_min",
@@ -77,15 +74,7 @@ TIMESERIES_TAIL: tuple[str, ...] = ("omega_R", "omega_L", "energy")
 #: Columns of ``plan.parquet`` besides ``ctrl_x_1 .. ctrl_x_N, ctrl_y_1 .. ctrl_y_N``.
 PLAN_HEAD: tuple[str, ...] = ("t", "s")
 PLAN_TAIL: tuple[str, ...] = (
-    "x_hat",
-    "y_hat",
-    "theta_hat",
-    "P_xx",
-    "P_xy",
-    "P_xtheta",
-    "P_yy",
-    "P_ytheta",
-    "P_thetatheta",
+    *BELIEF_COLUMNS,
     "pred_lambda_min",
     "pred_lambda_max",
     "cost",

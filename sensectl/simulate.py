@@ -35,6 +35,8 @@ from sensectl.core.ekf import Belief
 from sensectl.initial_paths import random_path, straight_path
 from sensectl.planners import LawStep, PlanningProblem, law_step, make_planner
 from sensectl.runresult import (
+    BELIEF_COLUMNS,
+    COV_COLUMNS,
     SUMMARY_COLUMNS,
     RunResult,
     plan_columns,
@@ -286,7 +288,6 @@ def _timeseries_columns(
 ) -> dict[str, FloatArray]:
     """Columns of ``timeseries.parquet`` from the per-step rows and covariance stacks."""
     n = len(rows)
-    table = np.asarray(rows, dtype=float).reshape(n, 16 + n_markers + 3)
     lam = np.linalg.eigvalsh(np.asarray(covs, dtype=float).reshape(n, 3, 3, 3))  # (n, 3, 3)
     raw = [
         "t",
@@ -294,10 +295,7 @@ def _timeseries_columns(
         "x",
         "y",
         "theta",
-        "x_hat",
-        "y_hat",
-        "theta_hat",
-        *_COV_ENTRIES,
+        *BELIEF_COLUMNS,
         "coherency_pos",
         "coherency_theta",
         *(f"z_{i + 1}" for i in range(n_markers)),
@@ -305,6 +303,7 @@ def _timeseries_columns(
         "omega_L",
         "energy",
     ]
+    table = np.asarray(rows, dtype=float).reshape(n, len(raw))  # the layout of record_step
     out = {name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(raw)}
     out["filter_info_lambda_min"] = 1.0 / lam[:, 0, 2]
     out["filter_info_lambda_max"] = 1.0 / lam[:, 0, 0]
@@ -322,19 +321,16 @@ def _plan_columns(
 ) -> dict[str, FloatArray]:
     """Columns of ``plan.parquet`` from the per-update rows and the planners' matrices."""
     n = len(rows)
-    table = np.asarray(rows, dtype=float).reshape(n, 2 + 2 * n_ctrl + 11)
     raw = [
         "t",
         "s",
         *(f"ctrl_x_{j + 1}" for j in range(n_ctrl)),
         *(f"ctrl_y_{j + 1}" for j in range(n_ctrl)),
-        "x_hat",
-        "y_hat",
-        "theta_hat",
-        *_COV_ENTRIES,
+        *BELIEF_COLUMNS,
         "cost",
         "energy_left",
     ]
+    table = np.asarray(rows, dtype=float).reshape(n, len(raw))  # the layout of record_plan
     out = {name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(raw)}
     stack = np.asarray(matrices, dtype=float).reshape(n, 3, 3)
     lam = np.full((n, 3), math.nan)
@@ -425,13 +421,9 @@ def _summary(
     }
 
 
-_COV_ENTRIES: dict[str, tuple[int, int]] = {
-    "P_xx": (0, 0),
-    "P_xy": (0, 1),
-    "P_xtheta": (0, 2),
-    "P_yy": (1, 1),
-    "P_ytheta": (1, 2),
-    "P_thetatheta": (2, 2),
-}
+#: (row, column) of each unique covariance entry, in the order of ``COV_COLUMNS``.
+_COV_ENTRIES: dict[str, tuple[int, int]] = dict(
+    zip(COV_COLUMNS, ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)), strict=True)
+)
 _COV_ROWS = np.array([a for a, _ in _COV_ENTRIES.values()])
 _COV_COLS = np.array([b for _, b in _COV_ENTRIES.values()])

@@ -22,7 +22,13 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline
 
-from sensectl.runresult import SUMMARY_COLUMNS, RunResult, plan_columns, timeseries_columns
+from sensectl.runresult import (
+    BELIEF_COLUMNS,
+    SUMMARY_COLUMNS,
+    RunResult,
+    plan_columns,
+    timeseries_columns,
+)
 
 #: Rerun stores 2D positions as float32: compare them with this relative tolerance.
 RTOL_F32 = 1e-6
@@ -130,17 +136,7 @@ def synthetic_result(
     plan: dict[str, np.ndarray] = {"t": t_plan, "s": np.concatenate([np.zeros(n_preplan), s])}
     plan.update({f"ctrl_x_{j + 1}": ctrl[:, j, 0] for j in range(n_ctrl)})
     plan.update({f"ctrl_y_{j + 1}": ctrl[:, j, 1] for j in range(n_ctrl)})
-    for key in (
-        "x_hat",
-        "y_hat",
-        "theta_hat",
-        "P_xx",
-        "P_xy",
-        "P_xtheta",
-        "P_yy",
-        "P_ytheta",
-        "P_thetatheta",
-    ):
+    for key in BELIEF_COLUMNS:
         plan[key] = ts[key][step_of]
     plan["pred_lambda_min"] = 1.5 * info[step_of, 0]
     plan["pred_lambda_max"] = 1.5 * info[step_of, -1]
