@@ -218,6 +218,9 @@ def record_figures(result: Any, run_s: float) -> Figures:
 
 
 def _sweep_seconds(n_seeds: int, jobs: int) -> float:
+    """``sweep.run_sweep`` of fig2.toml on ``n_seeds`` seeds in this process (the fork server,
+    once started by an earlier sweep of this process, is reused: pool start-up included, the
+    fork server's own start-up not)."""
     from sensectl.scenario import load_scenario
     from sensectl.sweep import SweepOptions, run_sweep
 
@@ -235,11 +238,27 @@ def _sweep_seconds(n_seeds: int, jobs: int) -> float:
     return elapsed
 
 
+def _cli_sweep_seconds(n_seeds: int, jobs: int) -> float:
+    """``sensectl sweep scenarios/fig2.toml`` as a user runs it, in a fresh process: interpreter
+    start, imports, fork server, JIT cache loading and writing the results all included."""
+    with tempfile.TemporaryDirectory(prefix="sensectl-cli-") as tmp:
+        cmd = [
+            sys.executable, "-m", "sensectl.cli", "sweep", "scenarios/fig2.toml",
+            "--seeds", str(n_seeds), "--jobs", str(jobs), "--no-record", "--quiet",
+            "--out", str(Path(tmp) / "fig2"),
+        ]  # fmt: skip
+        t0 = time.perf_counter()
+        subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+        return time.perf_counter() - t0
+
+
 def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
     """Fig. 2's sweep (40 seeds x 3 planners, 2 workers) and the 1 -> 2 worker speed-up.
 
-    The speed-up sweeps alternate 1 and 2 workers (twice, minima kept), so that a change of
-    the machine's load between them biases neither side.
+    ``fig2_sweep_s`` is the CLI end to end (minimum of two). The speed-up compares in-process
+    sweeps after an untimed one has started the fork server (which would otherwise be charged
+    to whichever sweep runs first), alternating 1 and 2 workers three times, minima kept, so
+    that a change of the machine's speed between them biases neither side.
     """
     try:
         import sensectl.sweep  # noqa: F401
@@ -247,15 +266,50 @@ def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
         return {}
     figures: Figures = {}
     if not quick:
-        figures["fig2_sweep_s"] = _sweep_seconds(40, 2)
+        figures["fig2_sweep_s"] = min(_cli_sweep_seconds(40, 2) for _ in range(2))
     seeds = n_seeds or (4 if quick else 12)
+    _sweep_seconds(1, 2)  # starts the fork server (untimed)
     one = two = float("inf")
-    for _ in range(1 if quick else 2):
+    for _ in range(1 if quick else 3):
         two = min(two, _sweep_seconds(seeds, 2))
         one = min(one, _sweep_seconds(seeds, 1))
     figures.update(sweep_seeds=seeds, sweep_1_worker_s=one, sweep_2_workers_s=two,
                    speedup_2_workers=one / two)
     return figures
+
+
+_BUSY_SNIPPET = """
+import time
+t0 = time.perf_counter()
+x = 0
+for i in range(10_000_000):
+    x += i
+print(time.perf_counter() - t0)
+"""
+
+
+def machine_figures(quick: bool) -> Figures:
+    """How fast this machine is right now, and what it gives two processes at once.
+
+    A fixed pure-Python loop (10^7 additions, no memory traffic) alone, and in two processes
+    started together; minima of three rounds. The machine is a shared VM whose speed drifts by
+    up to 2x within an hour: compare other figures only with the same ``machine_busy_loop_s``,
+    and read ``speedup_2_workers`` against ``machine_speedup_2_procs`` (the ceiling here).
+    """
+
+    def busy(n_procs: int) -> float:
+        procs = [
+            subprocess.Popen([sys.executable, "-c", _BUSY_SNIPPET], stdout=subprocess.PIPE,
+                             text=True)
+            for _ in range(n_procs)
+        ]  # fmt: skip
+        return max(float(p.communicate()[0]) for p in procs)
+
+    one = two = float("inf")
+    for _ in range(1 if quick else 3):
+        one = min(one, busy(1))
+        two = min(two, busy(2))
+    return {"machine_busy_loop_s": one, "machine_speedup_2_procs": 2.0 * one / two}
 
 
 _RSS_SNIPPET = """
@@ -293,6 +347,9 @@ _TARGETS = {
     "og_cost_grad_ms": "<= 0.05",
     "planner_iteration_ms": "<= 0.2",
     "table1_cre_run_s": "<= 0.5",
+    "record_overhead_ratio": "<= 1.25",
+    "fig2_sweep_s": "<= 20",
+    "speedup_2_workers": ">= 1.8",
 }
 
 
@@ -333,6 +390,11 @@ def main(argv: list[str] | None = None) -> int:
     figures.update(run)
     figures.update(record_figures(result, run["table1_cre_run_s"]))
     figures.update(sweep_figures(args.quick, args.seeds))
+    figures.update(machine_figures(args.quick))
+    if "speedup_2_workers" in figures:
+        figures["parallel_efficiency"] = (
+            figures["speedup_2_workers"] / figures["machine_speedup_2_procs"]
+        )
     if args.rss:
         figures.update(rss_figures(args.rss_seeds))
     if args.json:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq
 
 from sensectl.config import PathConfig
 from sensectl.core import bspline, information
@@ -68,5 +67,7 @@ def random_path(
         hi *= 2.0
     while excess(lo) > 0.0 and lo > 1e-9:
         lo *= 0.1
+    from scipy.optimize import brentq  # imported here: 0.3 s of start-up otherwise
+
     scale = brentq(excess, lo, hi, xtol=1e-12, rtol=1e-12)
     return np.asarray(estimate[:2] + scale * shape)

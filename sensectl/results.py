@@ -17,7 +17,7 @@ import platform
 import socket
 import subprocess
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -25,6 +25,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 SCHEMA_VERSION = 1
@@ -113,6 +114,19 @@ def atomic_write_parquet(path: Path, frame: pd.DataFrame) -> None:
     """Write a DataFrame to Parquet atomically (temporary file + rename)."""
     with atomic_output(path) as tmp:
         frame.to_parquet(tmp, index=False)
+
+
+def atomic_write_columns(path: Path, columns: Mapping[str, np.ndarray]) -> None:
+    """Write numeric columns (equal lengths) to Parquet atomically, as ``pyarrow`` tables.
+
+    Dictionary encoding is off: for float time series it never pays (it is tried and dropped),
+    and writing without it is ~4x faster and the files ~15 % smaller.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    with atomic_output(path) as tmp:
+        pq.write_table(pa.table(dict(columns)), tmp, use_dictionary=False)
 
 
 def read_run_summary(path: Path) -> dict[str, Any]:

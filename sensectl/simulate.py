@@ -7,6 +7,8 @@ Per simulation step of length dt (the last one shortened so that the path ends e
 3. the EKF predicts with u (the OG planner's filter with V = 0 unless configured otherwise);
 4. the markers measure squared distances with noise N(0, R/dt); the EKF updates;
 5. s advances by the timing law ds/dt = v / |gamma'(s)| (midpoint rule);
+
+(items 1-5 are one compiled call, :func:`sensectl.core.loop_step.step`)
 6. every planner period the control points move one step of the task law (``planners.law_step``),
    until less than ``FINAL_PLAN_FRACTION`` of the budget is left (the plan is then final).
 
@@ -23,17 +25,17 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.config import RunConfig
-from sensectl.core import bspline, ekf, kernels, unicycle
-from sensectl.core import markers as mk
+from sensectl.core import ekf, kernels, loop_step, unicycle
 from sensectl.core.ekf import Belief
 from sensectl.initial_paths import random_path, straight_path
-from sensectl.planners import LawStep, PlanningProblem, law_step, make_planner
+from sensectl.planners import LawStep, PlanningProblem, law_step, make_planner, preplan
 from sensectl.runresult import (
     BELIEF_COLUMNS,
     COV_COLUMNS,
@@ -60,6 +62,19 @@ class Diverged(Exception):
     """A run left the domain where its numbers mean something (reason in the message)."""
 
 
+def warm_up() -> None:
+    """Touch every compiled function of a run (one tiny run per planner, ~0.3 s from numba's
+    on-disk cache; the full compile on a fresh install), so later runs start at full speed."""
+    config = RunConfig()
+    tiny = replace(
+        config,
+        planner=replace(config.planner, preplan_iterations=1),
+        simulation=replace(config.simulation, time_cap=0.03),
+    )
+    for planner in ("cre", "og", "random"):
+        run(tiny, planner, 0)
+
+
 def streams(entropy: int, seed: int) -> tuple[np.random.Generator, ...]:
     """The run's three generators: initial path, actuation noise, measurement noise."""
     return tuple(
@@ -71,13 +86,6 @@ def streams(entropy: int, seed: int) -> tuple[np.random.Generator, ...]:
 def _finite(*arrays: Any) -> bool:
     """All entries finite (a sum is NaN or infinite as soon as one entry is)."""
     return math.isfinite(sum(float(a.sum()) for a in arrays))
-
-
-def _path_point(problem: PlanningProblem, ctrl: FloatArray, s: float) -> FloatArray:
-    """(gamma, gamma', gamma'') at s, shape (3, 2)."""
-    span, ders = bspline.basis_derivatives(problem.knots, problem.degree, s, 2)
-    local = ctrl[span - problem.degree : span + 1]
-    return np.asarray(ders @ local)
 
 
 def run(config: RunConfig, planner: str, seed: int) -> RunResult:
@@ -99,9 +107,10 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     P0 = np.diag(np.asarray(config.initial.covariance, dtype=float))
     V_true = problem.V
     V_filter = V_true if plan_obj.filter_models_actuation_noise(cfg) else np.zeros((2, 2))
-    R_chol = np.linalg.cholesky(problem.R)
-    V_chol = np.linalg.cholesky(V_true)
+    R_chol: FloatArray = np.asarray(np.linalg.cholesky(problem.R), dtype=np.float64)
+    V_chol: FloatArray = np.asarray(np.linalg.cholesky(V_true), dtype=np.float64)
     n_markers = problem.markers.shape[0]
+    speed = float(config.robot.speed)
 
     # Every planner draws the seed's random path, so the streams stay aligned across planners.
     ctrl_random = random_path(
@@ -116,13 +125,12 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     belief = Belief(q_hat0.copy(), P0.copy())
     P_cons = P0.copy()
     P_act = P0.copy()
-    ts_cols = timeseries_columns(n_markers)
-    plan_cols = plan_columns(problem.n_ctrl)
-    # rows are gathered as small arrays and turned into columns once, at the end of the run
-    plan_rows: list[FloatArray] = []
-    plan_matrices: list[FloatArray] = []
-    ts_rows: list[FloatArray] = []
-    ts_covs: list[FloatArray] = []  # (filter, consistent, actual) per step
+    # rows are gathered by reference (no array appended is ever modified afterwards) and
+    # stacked into columns once, at the end of the run
+    plan_log = _Log("t", "s", "ctrl", "mean", "cov", "cost", "energy_left", "matrix")
+    step_log = _Log(
+        "t", "s", "q", "mean", "cov", "P_cons", "P_act", "coherency", "z", "u", "energy"
+    )
     no_matrix = np.full((3, 3), math.nan)
     planner_time = 0.0
     iterations = 0
@@ -136,56 +144,57 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     min_speed = math.inf
 
     def record_plan(step: LawStep, ctrl_before: FloatArray) -> None:
-        cost = math.nan if step.objective is None else step.objective.value
-        plan_rows.append(
-            np.concatenate(
-                [
-                    (t, s),
-                    ctrl_before[:, 0],
-                    ctrl_before[:, 1],
-                    belief.mean,
-                    belief.cov[_COV_ROWS, _COV_COLS],
-                    (cost, problem.energy_budget - energy_spent),
-                ]
-            )
+        objective = step.objective
+        plan_log.add(
+            t,
+            s,
+            ctrl_before,
+            belief.mean,
+            belief.cov,
+            math.nan if objective is None else objective.value,
+            problem.energy_budget - energy_spent,
+            no_matrix if objective is None else objective.matrix,
         )
-        plan_matrices.append(no_matrix if step.objective is None else step.objective.matrix)
 
-    def planner_update() -> None:
+    def planner_update(info: FloatArray) -> None:
         nonlocal ctrl, planner_time, iterations, last_coh
         tic = time.perf_counter()
-        step = law_step(
-            problem, plan_obj, ctrl, s, belief.mean, ekf.information(belief.cov), energy_spent
-        )
+        step = law_step(problem, plan_obj, ctrl, s, belief.mean, info, energy_spent)
         planner_time += time.perf_counter() - tic
         iterations += 1
-        if not _finite(step.ctrl):
+        if not loop_step.finite(step.ctrl):
             raise Diverged("non-finite control points")
         record_plan(step, ctrl)
         last_coh = step.coherency_error
         ctrl = step.ctrl
 
     def record_step() -> None:
-        ts_rows.append(
-            np.concatenate(
-                [
-                    (t, s),
-                    q_true,
-                    belief.mean,
-                    belief.cov[_COV_ROWS, _COV_COLS],
-                    (math.hypot(last_coh[0], last_coh[1]), last_coh[2]),
-                    last_z,
-                    last_u,
-                    (energy_spent,),
-                ]
-            )
-        )
-        ts_covs.append(np.stack([belief.cov, P_cons, P_act]))
+        step_log.add(
+            t, s, q_true, belief.mean, belief.cov, P_cons, P_act, last_coh, last_z, last_u,
+            energy_spent,
+        )  # fmt: skip
 
     preplanned_ctrl = initial_ctrl  # replaced when pre-planning completes
     try:
-        for _ in range(cfg.preplan_iterations):
-            planner_update()
+        # pre-planning: the belief, s and the energy spent do not change while it runs
+        tic = time.perf_counter()
+        pre = preplan(
+            problem, plan_obj, ctrl, belief.mean, ekf.information(belief.cov),
+            cfg.preplan_iterations,
+        )  # fmt: skip
+        planner_time += time.perf_counter() - tic
+        iterations += pre.done + int(pre.diverged)
+        energy_left = problem.energy_budget - energy_spent
+        for k in range(pre.done):
+            plan_log.add(
+                t, s, pre.ctrls[k], belief.mean, belief.cov, pre.values[k], energy_left,
+                pre.matrices[k],
+            )  # fmt: skip
+        if pre.diverged:
+            raise Diverged("non-finite control points")
+        ctrl = np.ascontiguousarray(pre.ctrls[pre.done])
+        if pre.done:
+            last_coh = pre.coherency_error
         preplanned_ctrl = ctrl.copy()
         record_step()
         k = 0
@@ -196,45 +205,38 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
                     f"time cap {config.simulation.time_cap:g} s reached at s = {s:.4f}",
                 )
                 break
-            pt = _path_point(problem, ctrl, s)
-            speed_s = float(np.hypot(*pt[1]))
+            (
+                code, s_next, h, speed_s, d_energy, u, z,
+                q_next, mean_next, P_next, P_cons_next, P_act_next,
+            ) = loop_step.step(
+                ctrl, problem.knots, problem.degree, s, speed, dt, problem.T, problem.T_inv,
+                problem.M, problem.markers, problem.R, R_chol, V_true, V_chol, V_filter,
+                q_true, belief.mean, belief.cov, P_cons, P_act,
+                rng_act.standard_normal((2,)), rng_meas.standard_normal((n_markers,)),
+            )  # fmt: skip
             min_speed = min(min_speed, speed_s)
-            if not speed_s > 1e-9:
+            if code == loop_step.SINGULAR_PATH:
                 raise Diverged(f"singular path: |gamma'(s)| = {speed_s:.3g} at s = {s:.4f}")
-            u = unicycle.flat_inputs(pt[1], pt[2], config.robot.speed, problem.T)
-            # timing law, midpoint rule; the last step is shortened to end at s = 1
-            s_mid = min(1.0, s + 0.5 * dt * config.robot.speed / speed_s)
-            speed_mid = float(np.hypot(*_path_point(problem, ctrl, s_mid)[1]))
-            ds = dt * config.robot.speed / speed_mid
-            h = dt
-            if s + ds >= 1.0:
-                h = (1.0 - s) * speed_mid / config.robot.speed
-                ds = 1.0 - s
-            w = V_chol @ rng_act.standard_normal(2) / math.sqrt(h)
-            nu = R_chol @ rng_meas.standard_normal(n_markers) / math.sqrt(h)
-            R_step = problem.R / h
-            q_true, _ = unicycle.step(q_true, u + w, h, problem.T)
-            q_true[2] = float(unicycle.wrap_angle(q_true[2]))
-            Q_true = ekf.process_noise(belief.mean, problem.T, V_true, h)
-            belief, F, _ = ekf.predict(belief, u, h, problem.T, V_filter)
-            P_cons = ekf.covariance_predict(P_cons, F, Q_true)
-            P_act = ekf.covariance_predict(P_act, F, Q_true)
-            z = mk.measure(q_true, problem.markers) + nu
-            belief, H, K = ekf.update(belief, z, problem.markers, R_step)
-            P_cons = ekf.joseph_update(P_cons, H, R_step, ekf.kalman_gain(P_cons, H, R_step))
-            P_act = ekf.joseph_update(P_act, H, R_step, K)
-            energy_spent += float(np.sqrt(u @ problem.M @ u)) * h
-            s = min(1.0, s + ds)
+            if code == loop_step.NOT_POSITIVE_DEFINITE:
+                raise Diverged(f"innovation covariance not positive definite at t = {t:.3f} s")
+            q_true, belief, P_cons, P_act = (
+                q_next,
+                Belief(mean_next, P_next),
+                P_cons_next,
+                P_act_next,
+            )
+            energy_spent += d_energy
+            s = s_next
             t += h
             k += 1
             last_u, last_z = u, z
-            if not _finite(q_true, belief.mean, belief.cov, P_cons, P_act):
+            if code == loop_step.NOT_FINITE:
                 raise Diverged(f"non-finite state or covariance at t = {t:.3f} s")
             final = (
                 problem.energy_budget - energy_spent <= FINAL_PLAN_FRACTION * problem.energy_budget
             )
             if s < 1.0 and k % steps_per_update == 0 and not final:
-                planner_update()
+                planner_update(ekf.information(belief.cov))
             else:
                 q_gamma, _ = kernels.coherency(ctrl, problem.knots, problem.degree, s)
                 last_coh = q_gamma - belief.mean
@@ -245,8 +247,8 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     except (np.linalg.LinAlgError, FloatingPointError, ValueError, ZeroDivisionError) as exc:
         status, reason = "diverged", f"{type(exc).__name__}: {exc}"
 
-    timeseries = _timeseries_columns(ts_cols, ts_rows, ts_covs, n_markers)
-    plan = _plan_columns(plan_cols, plan_rows, plan_matrices, problem.n_ctrl)
+    timeseries = _timeseries_columns(step_log, n_markers)
+    plan = _plan_columns(plan_log, problem.n_ctrl)
     wall = time.perf_counter() - wall0
     summary = _summary(
         planner,
@@ -280,66 +282,93 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     )
 
 
-def _timeseries_columns(
-    names: tuple[str, ...],
-    rows: list[FloatArray],
-    covs: list[FloatArray],
-    n_markers: int,
-) -> dict[str, FloatArray]:
-    """Columns of ``timeseries.parquet`` from the per-step rows and covariance stacks."""
-    n = len(rows)
-    lam = np.linalg.eigvalsh(np.asarray(covs, dtype=float).reshape(n, 3, 3, 3))  # (n, 3, 3)
-    raw = [
-        "t",
-        "s",
-        "x",
-        "y",
-        "theta",
-        *BELIEF_COLUMNS,
-        "coherency_pos",
-        "coherency_theta",
-        *(f"z_{i + 1}" for i in range(n_markers)),
-        "omega_R",
-        "omega_L",
-        "energy",
-    ]
-    table = np.asarray(rows, dtype=float).reshape(n, len(raw))  # the layout of record_step
-    out = {name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(raw)}
-    out["filter_info_lambda_min"] = 1.0 / lam[:, 0, 2]
-    out["filter_info_lambda_max"] = 1.0 / lam[:, 0, 0]
-    out["info_lambda_min"] = 1.0 / lam[:, 1, 2]
-    out["info_lambda_max"] = 1.0 / lam[:, 1, 0]
-    out["actual_cov_lambda_max"] = np.ascontiguousarray(lam[:, 2, 2])
-    return {name: out[name] for name in names}
+class _Log:
+    """Rows of named fields gathered during a run; :meth:`stacked` turns a field into an array."""
+
+    def __init__(self, *fields: str) -> None:
+        self._lists: dict[str, list[Any]] = {name: [] for name in fields}
+        self._order = tuple(self._lists.values())
+
+    def add(self, *values: Any) -> None:
+        for column, value in zip(self._order, values, strict=True):
+            column.append(value)
+
+    def __len__(self) -> int:
+        return len(self._order[0])
+
+    def stacked(self, name: str) -> FloatArray:
+        """Field ``name`` over the rows, shape (rows, *field shape)."""
+        return np.asarray(self._lists[name], dtype=float)
 
 
-def _plan_columns(
-    names: tuple[str, ...],
-    rows: list[FloatArray],
-    matrices: list[FloatArray],
-    n_ctrl: int,
-) -> dict[str, FloatArray]:
-    """Columns of ``plan.parquet`` from the per-update rows and the planners' matrices."""
-    n = len(rows)
-    raw = [
-        "t",
-        "s",
-        *(f"ctrl_x_{j + 1}" for j in range(n_ctrl)),
-        *(f"ctrl_y_{j + 1}" for j in range(n_ctrl)),
-        *BELIEF_COLUMNS,
-        "cost",
-        "energy_left",
+def _belief_columns(mean: FloatArray, cov: FloatArray) -> dict[str, FloatArray]:
+    """The :data:`BELIEF_COLUMNS` from means (n, 3) and covariances (n, 3, 3)."""
+    entries = [
+        mean[:, 0],
+        mean[:, 1],
+        mean[:, 2],
+        *(cov[:, a, b] for a, b in _COV_ENTRIES.values()),
     ]
-    table = np.asarray(rows, dtype=float).reshape(n, len(raw))  # the layout of record_plan
-    out = {name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(raw)}
-    stack = np.asarray(matrices, dtype=float).reshape(n, 3, 3)
+    return {
+        name: np.ascontiguousarray(col) for name, col in zip(BELIEF_COLUMNS, entries, strict=True)
+    }
+
+
+def _timeseries_columns(log: _Log, n_markers: int) -> dict[str, FloatArray]:
+    """Columns of ``timeseries.parquet`` (keys :func:`timeseries_columns`) from the step log."""
+    n = len(log)
+    q = log.stacked("q").reshape(n, 3)
+    mean = log.stacked("mean").reshape(n, 3)
+    cov = log.stacked("cov").reshape(n, 3, 3)
+    lam_f = np.linalg.eigvalsh(cov)  # ascending, (n, 3)
+    lam_c = np.linalg.eigvalsh(log.stacked("P_cons").reshape(n, 3, 3))
+    lam_a = np.linalg.eigvalsh(log.stacked("P_act").reshape(n, 3, 3))
+    coh = log.stacked("coherency").reshape(n, 3)
+    z = log.stacked("z").reshape(n, n_markers)
+    u = log.stacked("u").reshape(n, 2)
+    out = {
+        "t": log.stacked("t"),
+        "s": log.stacked("s"),
+        "x": q[:, 0],
+        "y": q[:, 1],
+        "theta": q[:, 2],
+        **_belief_columns(mean, cov),
+        "info_lambda_min": 1.0 / lam_c[:, 2],
+        "info_lambda_max": 1.0 / lam_c[:, 0],
+        "filter_info_lambda_min": 1.0 / lam_f[:, 2],
+        "filter_info_lambda_max": 1.0 / lam_f[:, 0],
+        "actual_cov_lambda_max": lam_a[:, 2],
+        "coherency_pos": np.hypot(coh[:, 0], coh[:, 1]),
+        "coherency_theta": coh[:, 2],
+        **{f"z_{i + 1}": z[:, i] for i in range(n_markers)},
+        "omega_R": u[:, 0],
+        "omega_L": u[:, 1],
+        "energy": log.stacked("energy"),
+    }
+    return {name: np.ascontiguousarray(out[name]) for name in timeseries_columns(n_markers)}
+
+
+def _plan_columns(log: _Log, n_ctrl: int) -> dict[str, FloatArray]:
+    """Columns of ``plan.parquet`` (keys :func:`plan_columns`) from the planner-update log."""
+    n = len(log)
+    ctrl = log.stacked("ctrl").reshape(n, n_ctrl, 2)
+    stack = log.stacked("matrix").reshape(n, 3, 3)
     lam = np.full((n, 3), math.nan)
     known = np.isfinite(stack).all(axis=(1, 2))
     if known.any():
         lam[known] = np.linalg.eigvalsh(stack[known])
-    out["pred_lambda_min"] = np.ascontiguousarray(lam[:, 0])
-    out["pred_lambda_max"] = np.ascontiguousarray(lam[:, 2])
-    return {name: out[name] for name in names}
+    out = {
+        "t": log.stacked("t"),
+        "s": log.stacked("s"),
+        **{f"ctrl_x_{j + 1}": ctrl[:, j, 0] for j in range(n_ctrl)},
+        **{f"ctrl_y_{j + 1}": ctrl[:, j, 1] for j in range(n_ctrl)},
+        **_belief_columns(log.stacked("mean").reshape(n, 3), log.stacked("cov").reshape(n, 3, 3)),
+        "pred_lambda_min": lam[:, 0],
+        "pred_lambda_max": lam[:, 2],
+        "cost": log.stacked("cost"),
+        "energy_left": log.stacked("energy_left"),
+    }
+    return {name: np.ascontiguousarray(out[name]) for name in plan_columns(n_ctrl)}
 
 
 def _summary(
@@ -425,5 +454,3 @@ def _summary(
 _COV_ENTRIES: dict[str, tuple[int, int]] = dict(
     zip(COV_COLUMNS, ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)), strict=True)
 )
-_COV_ROWS = np.array([a for a, _ in _COV_ENTRIES.values()])
-_COV_COLS = np.array([b for _, b in _COV_ENTRIES.values()])

@@ -256,8 +256,9 @@ class Executor(Protocol):
         ...
 
 
-#: Modules the fork server imports once, so that its forked workers start warm.
-FORKSERVER_PRELOAD = ("sensectl.sweep", "sensectl.simulate")
+#: Modules the fork server imports once, so that its forked workers start warm (the last one
+#: runs one tiny run per planner: compiled code loaded before any worker is forked).
+FORKSERVER_PRELOAD = ("sensectl.sweep", "sensectl.simulate", "sensectl.warmup")
 
 
 def default_start_method() -> str:
@@ -491,8 +492,8 @@ def write_run(
         shutil.rmtree(path)
     path.mkdir(parents=True)
     if isinstance(outcome, RunResult):
-        results.atomic_write_parquet(path / results.TIMESERIES, pd.DataFrame(outcome.timeseries))
-        results.atomic_write_parquet(path / results.PLAN, pd.DataFrame(outcome.plan))
+        results.atomic_write_columns(path / results.TIMESERIES, outcome.timeseries)
+        results.atomic_write_columns(path / results.PLAN, outcome.plan)
         if record:
             try:
                 from sensectl.recording import write_recordings

@@ -11,7 +11,6 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import BSpline
 
 FloatArray = NDArray[np.float64]
 
@@ -41,6 +40,8 @@ def greville(knots: FloatArray, degree: int) -> FloatArray:
 
 def basis_matrix(knots: FloatArray, degree: int, s: FloatArray, nu: int = 0) -> FloatArray:
     """Reference basis: ``d^nu B_j / ds^nu`` at every ``s`` (scipy), shape (len(s), N)."""
+    from scipy.interpolate import BSpline  # imported here: 0.4 s that a run never needs
+
     n_ctrl = len(knots) - degree - 1
     spline = BSpline(knots, np.eye(n_ctrl), degree, extrapolate=False)
     s = np.clip(np.asarray(s, dtype=float), knots[0], knots[-1])

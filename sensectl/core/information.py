@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate import solve_ivp
 
 from sensectl.core import bspline
 
@@ -238,6 +237,7 @@ def cre_information_ivp(
     atol: float = 1e-10,
 ) -> FloatArray:
     """P^{-1}(1) by an adaptive integrator (scipy ``solve_ivp``, Radau), the accuracy reference."""
+    from scipy.integrate import solve_ivp  # imported here: a run never needs it
 
     def rhs(s: float, y: FloatArray) -> FloatArray:
         (g, gd), _ = path_samples(ctrl, knots, degree, np.array([s]), 1)

@@ -1,0 +1,326 @@
+"""One step of the closed loop, compiled: what ``simulate.run`` does between planner updates.
+
+Over one simulation step of nominal length dt, starting at path parameter s (the numbers are
+those of the readable pieces it replaces, up to rounding; ``tests/unit/test_loop_step.py``
+composes :mod:`sensectl.core.ekf`, :mod:`~sensectl.core.unicycle` and
+:mod:`~sensectl.core.markers` and compares):
+
+1. flat inputs at s (Sec. V): u = T^{-1} (v, v kappa), kappa = (x' y'' - y' x'') / |gamma'|^3;
+2. the timing law ds/dt = v / |gamma'(s)| by the midpoint rule; the step is shortened to
+   h = (1 - s) |gamma'(s_mid)| / v when it would pass s = 1;
+3. the true robot moves on the exact arc of u + w, w = chol(V) xi_w / sqrt(h) ~ N(0, V/h);
+4. the EKF predicts on the arc of u with Q = B(q_hat) V_f B(q_hat)^T h; the *consistent* and
+   *actual* covariances are propagated on the same F with the true V;
+5. the markers measure z = h(q) + chol(R) xi_z / sqrt(h) ~ N(h(q), R/h) (eq. 20); the EKF updates
+   (gain by a Cholesky solve of S = H P H^T + R/h, Joseph form, heading wrapped); the consistent
+   covariance takes its own optimal gain, the actual one the filter's gain;
+6. the energy spent grows by sqrt(u^T M u) h (eq. 6).
+
+The standard normal draws xi_w (2,) and xi_z (m,) come from the caller, so that the random
+streams stay where the seeds say (``simulate.streams``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.core.bspline import basis_derivatives
+from sensectl.core.unicycle import _arc
+
+FloatArray = NDArray[np.float64]
+
+#: ``step`` status codes.
+OK, SINGULAR_PATH, NOT_POSITIVE_DEFINITE, NOT_FINITE = 0, 1, 2, 3
+
+#: |gamma'(s)| at or below this is a singular path (the heading is undefined).
+SPEED_FLOOR = 1e-9
+
+_jit = nb.njit(cache=True, error_model="numpy", fastmath={"contract"})
+
+
+@_jit
+def _path_derivatives(
+    ctrl: FloatArray, knots: FloatArray, degree: int, s: float
+) -> tuple[float, float, float, float]:
+    """(x', y', x'', y'') of the spline at s."""
+    span, ders = basis_derivatives(knots, degree, s, 2)
+    base = span - degree
+    dx = dy = ddx = ddy = 0.0
+    for j in range(degree + 1):
+        dx += ders[1, j] * ctrl[base + j, 0]
+        dy += ders[1, j] * ctrl[base + j, 1]
+        ddx += ders[2, j] * ctrl[base + j, 0]
+        ddy += ders[2, j] * ctrl[base + j, 1]
+    return dx, dy, ddx, ddy
+
+
+@_jit
+def _wrap(a: float) -> float:
+    """Wrap to (-pi, pi] (as ``unicycle.wrap_angle``)."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
+@_jit
+def _mm(A: FloatArray, B: FloatArray) -> FloatArray:
+    """A B for small matrices, by loops (no BLAS call: cheaper for 3 x 3 and quicker to compile)."""
+    n, k, m = A.shape[0], A.shape[1], B.shape[1]
+    C = np.zeros((n, m))
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for e in range(k):
+                acc += A[i, e] * B[e, j]
+            C[i, j] = acc
+    return C
+
+
+@_jit
+def _mmt(A: FloatArray, B: FloatArray) -> FloatArray:
+    """A B^T for small matrices, by loops."""
+    n, k, m = A.shape[0], A.shape[1], B.shape[0]
+    C = np.zeros((n, m))
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for e in range(k):
+                acc += A[i, e] * B[j, e]
+            C[i, j] = acc
+    return C
+
+
+@_jit
+def _mv(A: FloatArray, x: FloatArray) -> FloatArray:
+    """A x for a small matrix, by loops."""
+    y = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        acc = 0.0
+        for e in range(A.shape[1]):
+            acc += A[i, e] * x[e]
+        y[i] = acc
+    return y
+
+
+@_jit
+def _sym(A: FloatArray) -> FloatArray:
+    """(A + A^T) / 2 in place; returns A."""
+    for i in range(A.shape[0]):
+        for j in range(i + 1, A.shape[0]):
+            v = 0.5 * (A[i, j] + A[j, i])
+            A[i, j] = v
+            A[j, i] = v
+    return A
+
+
+@_jit
+def _process_noise(theta: float, T: FloatArray, V: FloatArray, h: float) -> FloatArray:
+    """Q = B V B^T h with B = G(theta) T (3, 2), shape (3, 3)."""
+    c, sn = math.cos(theta), math.sin(theta)
+    B = np.empty((3, 2))
+    for j in range(2):
+        B[0, j] = c * T[0, j]
+        B[1, j] = sn * T[0, j]
+        B[2, j] = T[1, j]
+    Q = _mmt(_mm(B, V), B)
+    for i in range(3):
+        for j in range(3):
+            Q[i, j] *= h
+    return Q
+
+
+@_jit
+def _predict(P: FloatArray, F: FloatArray, Q: FloatArray) -> FloatArray:
+    """F P F^T + Q, symmetrised, shape (3, 3)."""
+    Pn = _mmt(_mm(F, P), F)
+    for i in range(3):
+        for j in range(3):
+            Pn[i, j] += Q[i, j]
+    return _sym(Pn)
+
+
+@_jit
+def _gain(P: FloatArray, H: FloatArray, R_step: FloatArray) -> tuple[bool, FloatArray]:
+    """K = P H^T S^{-1}, S = H P H^T + R_step (m, m), by a Cholesky solve; (ok, K (3, m))."""
+    m = H.shape[0]
+    HP = _mm(H, P)
+    S = _mmt(HP, H)
+    for i in range(m):
+        for j in range(m):
+            S[i, j] += R_step[i, j]
+    S = _sym(S)
+    L = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            acc = S[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False, np.zeros((3, m))
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    # solve S X = H P (X = K^T, m x 3): forward then backward substitution
+    X = HP
+    for c in range(3):
+        for i in range(m):
+            acc = X[i, c]
+            for k in range(i):
+                acc -= L[i, k] * X[k, c]
+            X[i, c] = acc / L[i, i]
+        for i in range(m - 1, -1, -1):
+            acc = X[i, c]
+            for k in range(i + 1, m):
+                acc -= L[k, i] * X[k, c]
+            X[i, c] = acc / L[i, i]
+    K = np.empty((3, m))
+    for i in range(3):
+        for j in range(m):
+            K[i, j] = X[j, i]
+    return True, K
+
+
+@_jit
+def _joseph(P: FloatArray, H: FloatArray, R_step: FloatArray, K: FloatArray) -> FloatArray:
+    """(I - K H) P (I - K H)^T + K R K^T, symmetrised, shape (3, 3)."""
+    IKH = _mm(K, H)
+    for i in range(3):
+        for j in range(3):
+            IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
+    Pn = _mmt(_mm(IKH, P), IKH)
+    KRK = _mmt(_mm(K, R_step), K)
+    for i in range(3):
+        for j in range(3):
+            Pn[i, j] += KRK[i, j]
+    return _sym(Pn)
+
+
+@_jit
+def finite(a: FloatArray) -> bool:
+    """All entries of a contiguous array finite."""
+    for x in a.ravel():
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+@_jit
+def step(
+    ctrl: FloatArray,
+    knots: FloatArray,
+    degree: int,
+    s: float,
+    speed: float,
+    dt: float,
+    T: FloatArray,
+    T_inv: FloatArray,
+    M: FloatArray,
+    markers: FloatArray,
+    R: FloatArray,
+    R_chol: FloatArray,
+    V: FloatArray,
+    V_chol: FloatArray,
+    V_filter: FloatArray,
+    q_true: FloatArray,
+    mean: FloatArray,
+    P: FloatArray,
+    P_cons: FloatArray,
+    P_act: FloatArray,
+    xi_w: FloatArray,
+    xi_z: FloatArray,
+) -> tuple[
+    int, float, float, float, float, FloatArray, FloatArray,
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+]:  # fmt: skip
+    """One closed-loop step (module docstring, items 1-6).
+
+    Parameters
+    ----------
+    ctrl : (N, 2) control points; markers : (m, 2); R, R_chol : (m, m) intensity and its lower
+    Cholesky factor; V, V_chol : (2, 2) the true actuation intensity and factor; V_filter : (2, 2)
+    what the filter assumes; q_true, mean : (3,); P, P_cons, P_act : (3, 3) the filter's, the
+    consistent and the actual covariance; xi_w : (2,), xi_z : (m,) standard normal draws.
+
+    Returns
+    -------
+    status, s_next, h, |gamma'(s)|, energy increment, u (2,), z (m,), q_true, mean, P, P_cons,
+    P_act (the state after the step). With a status other than ``OK`` the step stopped where it
+    found the problem and the arrays are the inputs (``NOT_FINITE``: the outputs).
+    """
+    m = markers.shape[0]
+    dx, dy, ddx, ddy = _path_derivatives(ctrl, knots, degree, s)
+    speed_s = math.hypot(dx, dy)
+    u = np.zeros(2)
+    z = np.full(m, np.nan)
+    if not speed_s > SPEED_FLOOR:
+        return SINGULAR_PATH, s, 0.0, speed_s, 0.0, u, z, q_true, mean, P, P_cons, P_act
+    kappa = (dx * ddy - dy * ddx) / speed_s**3
+    u[0] = T_inv[0, 0] * speed + T_inv[0, 1] * speed * kappa
+    u[1] = T_inv[1, 0] * speed + T_inv[1, 1] * speed * kappa
+    # timing law, midpoint rule; the last step is shortened to end at s = 1
+    s_mid = min(1.0, s + 0.5 * dt * speed / speed_s)
+    mx, my, _, _ = _path_derivatives(ctrl, knots, degree, s_mid)
+    speed_mid = math.hypot(mx, my)
+    ds = dt * speed / speed_mid
+    h = dt
+    if s + ds >= 1.0:
+        h = (1.0 - s) * speed_mid / speed
+        ds = 1.0 - s
+    root_h = math.sqrt(h)
+    w = _mv(V_chol, xi_w)
+    nu = _mv(R_chol, xi_z)
+    R_step = np.empty((m, m))
+    for i in range(m):
+        nu[i] /= root_h
+        for j in range(m):
+            R_step[i, j] = R[i, j] / h
+    # the true robot
+    uw = np.empty(2)
+    for i in range(2):
+        uw[i] = u[i] + w[i] / root_h
+    q_next, _ = _arc(
+        q_true, T[0, 0] * uw[0] + T[0, 1] * uw[1], T[1, 0] * uw[0] + T[1, 1] * uw[1], h
+    )
+    q_next[2] = _wrap(q_next[2])
+    # prediction on the filter's arc
+    Q_true = _process_noise(mean[2], T, V, h)
+    Q_filter = _process_noise(mean[2], T, V_filter, h)
+    mean_pred, F = _arc(mean, T[0, 0] * u[0] + T[0, 1] * u[1], T[1, 0] * u[0] + T[1, 1] * u[1], h)
+    P_pred = _predict(P, F, Q_filter)
+    P_cons_pred = _predict(P_cons, F, Q_true)
+    P_act_pred = _predict(P_act, F, Q_true)
+    # measurement and update
+    H = np.zeros((m, 3))
+    innovation = np.empty(m)
+    for i in range(m):
+        ex, ey = q_next[0] - markers[i, 0], q_next[1] - markers[i, 1]
+        z[i] = ex * ex + ey * ey + nu[i]
+        px, py = mean_pred[0] - markers[i, 0], mean_pred[1] - markers[i, 1]
+        innovation[i] = z[i] - (px * px + py * py)
+        H[i, 0] = 2.0 * px
+        H[i, 1] = 2.0 * py
+    ok, K = _gain(P_pred, H, R_step)
+    ok_cons, K_cons = _gain(P_cons_pred, H, R_step)
+    if not (ok and ok_cons):
+        return NOT_POSITIVE_DEFINITE, s, h, speed_s, 0.0, u, z, q_true, mean, P, P_cons, P_act
+    correction = _mv(K, innovation)
+    mean_next = np.empty(3)
+    for i in range(3):
+        mean_next[i] = mean_pred[i] + correction[i]
+    mean_next[2] = _wrap(mean_next[2])
+    P_next = _joseph(P_pred, H, R_step, K)
+    P_cons_next = _joseph(P_cons_pred, H, R_step, K_cons)
+    P_act_next = _joseph(P_act_pred, H, R_step, K)
+    Mu = _mv(M, u)
+    energy = math.sqrt(u[0] * Mu[0] + u[1] * Mu[1]) * h
+    status = OK
+    ok_all = finite(q_next) and finite(mean_next) and finite(P_next)
+    if not (ok_all and finite(P_cons_next) and finite(P_act_next)):
+        status = NOT_FINITE
+    return (
+        status, min(1.0, s + ds), h, speed_s, energy, u, z,
+        q_next, mean_next, P_next, P_cons_next, P_act_next,
+    )  # fmt: skip
