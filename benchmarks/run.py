@@ -267,7 +267,7 @@ def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
     figures: Figures = {}
     if not quick:
         figures["fig2_sweep_s"] = min(_cli_sweep_seconds(40, 2) for _ in range(2))
-    seeds = n_seeds or (4 if quick else 12)
+    seeds = n_seeds or (4 if quick else 20)
     _sweep_seconds(1, 2)  # starts the fork server (untimed)
     one = two = float("inf")
     for _ in range(1 if quick else 3):
@@ -377,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rss-seeds", type=int, default=200,
                         help="seeds of the long sweep for --rss (default 200: 600 runs)")
     parser.add_argument("--seeds", type=int, default=None,
-                        help="seeds of the worker-scaling sweeps (default 12, or 4 with --quick)")
+                        help="seeds of the worker-scaling sweeps (default 20, or 4 with --quick)")
     parser.add_argument("--no-jit", action="store_true",
                         help="skip the JIT compile/cache-load subprocesses")
     args = parser.parse_args(argv)

@@ -19,9 +19,11 @@ Entity paths
 ``map/estimate/trail``            LineStrips2D per step: estimated positions so far
 ``map/estimate/pose``             Arrows2D per step: estimated position and heading
 ``map/estimate/covariance``       LineStrips2D per step: closed 3-sigma ellipse, P's position block
-``map/plan/spline``               LineStrips2D per plan row: the planned path, 100 samples on [0, 1]
-``map/plan/control_points``       Points2D per plan row: its control points
-``map/plan/control_polygon``      LineStrips2D per plan row: the control polygon
+``map/plan/spline``               LineStrips2D per shown plan row: the planned path, 100 samples
+                                  on [0, 1] (of rows at the same time only the last, the one the
+                                  viewer shows: pre-planning appears as the pre-planned path)
+``map/plan/control_points``       Points2D per shown plan row: its control points
+``map/plan/control_polygon``      LineStrips2D per shown plan row: the control polygon
 ``plots/info_lambda_min/*``       Scalars: lambda_min of P^-1, ``consistent`` and ``filter`` per
                                   step, ``predicted`` (the planner's) per plan row
 ``plots/info_lambda_max/*``       Scalars: the same for lambda_max
@@ -256,9 +258,13 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
     per_step = _Timeline(rec, t, np.arange(n))
     t_plan = np.asarray(plan["t"], dtype=np.float64)
     # A plan row happens during the last step that started at or before it.
-    per_update = _Timeline(
-        rec, t_plan, np.clip(np.searchsorted(t, t_plan + 1e-12, side="right") - 1, 0, n - 1)
-    )
+    step_of_row = np.clip(np.searchsorted(t, t_plan + 1e-12, side="right") - 1, 0, n - 1)
+    per_update = _Timeline(rec, t_plan, step_of_row)
+    # The map shows, at any time, the latest plan row: of rows logged at the same time only the
+    # last is ever visible (the ~3000 pre-planning iterations at t0 show as the pre-planned
+    # path), so only those are drawn; the plots keep every row.
+    shown = last_of_equal_times(t_plan)
+    per_shown = _Timeline(rec, t_plan[shown], step_of_row[shown])
 
     _log_metadata(rec, meta)
     _log_static_map(rec, result)
@@ -289,16 +295,16 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
 
     # The plan, per planner update.
     n_ctrl = result.final_ctrl.shape[0]
-    ctrl = plan_control_points(plan, n_ctrl)  # (rows, N, 2)
-    per_update.send_strips(
+    ctrl = plan_control_points(plan, n_ctrl)[shown]  # (shown rows, N, 2)
+    per_shown.send_strips(
         "map/plan/spline", *_flat(sample_splines(result.knots, result.degree, ctrl))
     )
     rec.log("map/plan/spline", rr.LineStrips2D.from_fields(colors=_PLAN, radii=0.02), static=True)
-    per_update.send_points("map/plan/control_points", ctrl)
+    per_shown.send_points("map/plan/control_points", ctrl)
     rec.log(
         "map/plan/control_points", rr.Points2D.from_fields(colors=_PLAN, radii=0.08), static=True
     )
-    per_update.send_strips("map/plan/control_polygon", *_flat(ctrl))
+    per_shown.send_strips("map/plan/control_polygon", *_flat(ctrl))
     rec.log(
         "map/plan/control_polygon",
         rr.LineStrips2D.from_fields(colors=(*_PLAN, 110), radii=0.008),
@@ -381,6 +387,14 @@ def _log_static_map(rec: rr.RecordingStream, result: RunResult) -> None:
             ),
             static=True,
         )
+
+
+def last_of_equal_times(t: FloatArray) -> NDArray[np.int64]:
+    """Indices of the rows not followed by a row of the same time (t non-decreasing)."""
+    t = np.asarray(t, dtype=np.float64)
+    if len(t) == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(np.append(t[1:] != t[:-1], True)).astype(np.int64)
 
 
 def _trails(xy: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:

@@ -335,20 +335,29 @@ def test_rrd_entities_timelines_and_values(run_dir: Path, result: RunResult) -> 
         m2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d)
         np.testing.assert_allclose(m2, 9.0, rtol=1e-4)  # float32 vertices
 
-    # Plan: one spline per plan row on the sim_time of the row, on the B-spline of its ctrl.
+    # Plan: one spline per shown plan row (of rows at one time, the last: the pre-planning rows
+    # at t0 collapse to the pre-planned path) on the sim_time of the row, on the B-spline of its
+    # control points.
+    shown = np.flatnonzero(np.append(plan["t"][1:] != plan["t"][:-1], True))
+    assert len(shown) == len(np.unique(plan["t"])) < rows
     splines = _column(data["/map/plan/spline"], "LineStrips2D:strips")
-    assert len(splines) == rows
-    np.testing.assert_allclose(_time_ns(data["/map/plan/spline"]), _ns(plan["t"]), atol=ATOL_NS)
+    assert len(splines) == len(shown)
+    np.testing.assert_allclose(
+        _time_ns(data["/map/plan/spline"]), _ns(plan["t"][shown]), atol=ATOL_NS
+    )
     n_ctrl = result.final_ctrl.shape[0]
-    for r in (0, rows // 2, rows - 1):
+    for k in (0, len(shown) // 2, len(shown) - 1):
+        r = shown[k]
         ctrl = np.array(
             [[plan[f"ctrl_x_{j + 1}"][r], plan[f"ctrl_y_{j + 1}"][r]] for j in range(n_ctrl)]
         )
-        pts = np.array(splines[r][0])
+        pts = np.array(splines[k][0])
         ref = BSpline(result.knots, ctrl, result.degree)(np.linspace(0, 1, len(pts)))
         np.testing.assert_allclose(pts, ref, rtol=RTOL_F32, atol=ATOL_F32)
     ctrl_pts = _column(data["/map/plan/control_points"], "Points2D:positions")
-    assert len(ctrl_pts) == rows and all(len(p) == n_ctrl for p in ctrl_pts)
+    assert len(ctrl_pts) == len(shown) and all(len(p) == n_ctrl for p in ctrl_pts)
+    # the plots keep every plan row
+    assert len(_column(data["/plots/planner/cost"], "Scalars:scalars")) == rows
 
     # Metadata: recording property and a static text document.
     (prop,) = data["/__properties/sensectl"]
@@ -751,7 +760,8 @@ def test_real_run_round_trips(tmp_path: Path) -> None:
     np.testing.assert_allclose(t_ns, _ns(ts["t"]), atol=ATOL_NS, rtol=0)
     lam = np.array(_column(data["/plots/info_lambda_min/consistent"], "Scalars:scalars"))[:, 0]
     np.testing.assert_allclose(lam, ts["info_lambda_min"], rtol=RTOL_F64)
-    assert len(_column(data["/map/plan/spline"], "LineStrips2D:strips")) == len(res.plan["t"])
+    shown_rows = len(np.unique(res.plan["t"]))  # pre-planning drawn as its last row
+    assert len(_column(data["/map/plan/spline"], "LineStrips2D:strips")) == shown_rows
 
     summary, messages, metadata = _read_mcap(tmp_path / "recording.mcap")
     assert summary.statistics.message_start_time == int(_ns(ts["t"][0]))
@@ -801,3 +811,11 @@ def test_package_import_loads_no_sdk() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_last_of_equal_times() -> None:
+    from sensectl.recording.rerun import last_of_equal_times
+
+    assert last_of_equal_times(np.array([0.0, 0.0, 0.0, 0.1, 0.2, 0.2])).tolist() == [2, 3, 5]
+    assert last_of_equal_times(np.array([0.0, 0.5])).tolist() == [0, 1]
+    assert last_of_equal_times(np.zeros(0)).tolist() == []
