@@ -321,6 +321,10 @@ def sweep(
 ) -> None:
     """Run seeds x grid points x planners, resuming what a previous sweep left undone."""
     sc = _load(scenario)
+    if executor == "process":
+        from sensectl import forkserver
+
+        forkserver.start()  # its imports overlap ours (the sweep engine's, below)
     n_seeds = sc.seeds if seeds is None else seeds
     options = _options(
         out=_default_out(sc, out), seeds=tuple(range(max(n_seeds, 0))), use_grid=True,

@@ -52,7 +52,7 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from sensectl import results
+from sensectl import forkserver, results
 from sensectl.config import PLANNER_NAMES, RunConfig
 from sensectl.runresult import SUMMARY_COLUMNS, RunResult
 
@@ -258,14 +258,14 @@ class Executor(Protocol):
 
 #: Modules the fork server imports once, so that its forked workers start warm (the last one
 #: runs one tiny run per planner: compiled code loaded before any worker is forked).
-FORKSERVER_PRELOAD = ("sensectl.sweep", "sensectl.simulate", "sensectl.warmup")
+FORKSERVER_PRELOAD = forkserver.PRELOAD
 
 
 def default_start_method() -> str:
     """``forkserver`` where available (workers fork from a warm server: no per-worker import
     of numpy/scipy/numba/pandas, seconds each), else ``spawn``. Never ``fork``: the parent may
     hold threads (rich's refresh thread, Dask's loop)."""
-    return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    return "forkserver" if forkserver.available() else "spawn"
 
 
 class ProcessExecutor:
