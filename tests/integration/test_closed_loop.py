@@ -130,3 +130,21 @@ def test_non_finite_numbers_end_the_run_as_diverged(
     assert r.summary["status"] == "diverged"
     assert "non-finite" in r.summary["reason"]
     assert r.timeseries["s"][-1] < 1.0
+
+
+def test_warm_up_runs_every_planner(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The fork server's warm-up (``sensectl.warmup``) swallows errors so that the server
+    always starts; this is where one would show."""
+    seen: list[str] = []
+    real_run = simulate.run
+
+    def run(config: RunConfig, planner: str, seed: int) -> simulate.RunResult:
+        result = real_run(config, planner, seed)
+        seen.append(planner)
+        assert result.summary["status"] == "timeout"  # the tiny run stops at its time cap
+        assert len(result.timeseries["t"]) >= 2  # ... after a few steps of the loop
+        return result
+
+    monkeypatch.setattr(simulate, "run", run)
+    simulate.warm_up()
+    assert sorted(seen) == sorted(PLANNER_NAMES)
