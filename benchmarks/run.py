@@ -210,7 +210,9 @@ def record_figures(result: Any, run_s: float) -> Figures:
         return {}
     best = float("inf")
     with tempfile.TemporaryDirectory(prefix="sensectl-rec-") as tmp:
-        for k in range(2):
+        # the first write imports both SDKs (~0.4 s, once per process): untimed
+        write_recordings(result, Path(tmp) / "warm", {"scenario": "table1"})
+        for k in range(5):
             t0 = time.perf_counter()
             write_recordings(result, Path(tmp) / f"run{k}", {"scenario": "table1"})
             best = min(best, time.perf_counter() - t0)
