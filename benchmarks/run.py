@@ -240,14 +240,14 @@ def _sweep_seconds(n_seeds: int, jobs: int) -> float:
     return elapsed
 
 
-def _cli_sweep_seconds(n_seeds: int, jobs: int) -> float:
+def _cli_sweep_seconds(n_seeds: int, jobs: int, record: bool = False) -> float:
     """``sensectl sweep scenarios/fig2.toml`` as a user runs it, in a fresh process: interpreter
     start, imports, fork server, JIT cache loading and writing the results all included."""
     with tempfile.TemporaryDirectory(prefix="sensectl-cli-") as tmp:
         cmd = [
             sys.executable, "-m", "sensectl.cli", "sweep", "scenarios/fig2.toml",
-            "--seeds", str(n_seeds), "--jobs", str(jobs), "--no-record", "--quiet",
-            "--out", str(Path(tmp) / "fig2"),
+            "--seeds", str(n_seeds), "--jobs", str(jobs), "--quiet",
+            "--out", str(Path(tmp) / "fig2"), *([] if record else ["--no-record"]),
         ]  # fmt: skip
         t0 = time.perf_counter()
         subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
@@ -269,6 +269,7 @@ def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
     figures: Figures = {}
     if not quick:
         figures["fig2_sweep_s"] = min(_cli_sweep_seconds(40, 2) for _ in range(2))
+        figures["fig2_sweep_recorded_s"] = _cli_sweep_seconds(40, 2, record=True)
     seeds = n_seeds or (4 if quick else 20)
     _sweep_seconds(1, 2)  # starts the fork server (untimed)
     one = two = float("inf")
