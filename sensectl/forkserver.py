@@ -4,7 +4,9 @@ Workers of ``sweep.ProcessExecutor`` are forked from one server process per swee
 imported :data:`PRELOAD` (the last module runs one tiny run per planner, so the compiled code is
 in memory before any worker exists). The server starts on the pool's first task unless
 :func:`start` ran before: the CLI calls it as soon as the scenario is valid, so that the
-server's imports (~1 s) overlap the parent's own instead of following them.
+server's imports (~1 s) overlap the parent's own instead of following them. If the command then
+stops (a bad option: exit 2), the server ends by itself when its imports are done: it writes
+nothing and holds no lock.
 
 This module imports nothing heavy (the CLI calls it before importing the sweep engine).
 """
