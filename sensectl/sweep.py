@@ -2,9 +2,11 @@
 
 A sweep is the product *seed indices x grid points x planners*; each element is one
 independent :class:`Task`. Workers (:func:`run_task`) are top-level functions that take one
-picklable task and return the run's :class:`~sensectl.runresult.RunResult` (or a failure row);
-**only the parent writes files** (:func:`write_run`), as results arrive, so a sweep of any size
-keeps the parent's memory flat: at most ``Executor.capacity`` results are in flight.
+picklable task and return the run's :class:`~sensectl.runresult.RunResult` (or a failure row;
+with recordings, :func:`record_in_worker` also encodes the run's ``.rrd`` and ``.mcap`` to bytes
+where it ran); **only the parent writes files** (:func:`write_run`), as results arrive, so a
+sweep of any size keeps the parent's memory flat: at most ``Executor.capacity`` results are in
+flight.
 
 Guarantees (see ``design.md``, "The command line" and "Results contract"):
 
@@ -33,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import functools
 import math
 import multiprocessing as mp
 import os
@@ -67,7 +70,18 @@ MAX_ATTEMPTS = 2
 #: exception or a dead worker). Only ``ok`` enters the statistics.
 STATUSES = ("ok", "timeout", "diverged", "failed")
 
-Outcome = RunResult | dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Recorded:
+    """A run with its recordings, encoded in the worker; the parent only writes the bytes."""
+
+    result: RunResult
+    files: dict[str, bytes]  # file name -> content; empty when encoding failed
+    warning: str = ""  # why encoding failed (the run's numbers are sound regardless)
+
+
+Outcome = RunResult | Recorded | dict[str, Any]
 ExecutorKind = Literal["process", "dask"]
 Layout = Literal["flat", "grid"]
 
@@ -188,6 +202,26 @@ def run_task(task: Task) -> Outcome:
         return run(task.config, task.planner, task.seed)
     except Exception as exc:  # noqa: BLE001 - a run's failure must never fail the sweep
         return failure_row(task, f"{type(exc).__name__}: {exc}", time.perf_counter() - start)
+
+
+def record_in_worker(
+    worker: Callable[[Task], Outcome], metadata: dict[str, str], task: Task
+) -> Outcome:
+    """Worker: ``worker(task)``, then the run's recordings encoded where it ran.
+
+    Encoding (~0.06 s a run) then runs in parallel on the workers instead of one after another
+    in the parent; the bytes travel back with the result, so workers on other machines (Dask)
+    need no access to the results folder. A recorder failure becomes ``Recorded.warning``.
+    """
+    outcome = worker(task)
+    if not isinstance(outcome, RunResult):
+        return outcome
+    try:
+        from sensectl.recording import encode_recordings
+
+        return Recorded(outcome, encode_recordings(outcome, _metadata(task, metadata)))
+    except Exception as exc:  # noqa: BLE001 - a recorder bug must not lose the run
+        return Recorded(outcome, {}, f"recording failed: {type(exc).__name__}: {exc}")
 
 
 def _watch_parent(main_pid: int, ppid: int) -> None:
@@ -472,37 +506,28 @@ def _metadata(task: Task, extra: dict[str, str]) -> dict[str, str]:
     return meta
 
 
-def write_run(
-    root: Path,
-    task: Task,
-    outcome: Outcome,
-    *,
-    record: bool,
-    metadata: dict[str, str],
-    progress: Progress,
-) -> dict[str, Any]:
+def write_run(root: Path, task: Task, outcome: Outcome, *, progress: Progress) -> dict[str, Any]:
     """Write one finished run below ``root``; ``summary.json`` last. Returns its row.
 
     Any leftover of an earlier, interrupted write of this run (no ``summary.json``) is removed
-    first. A recorder failure is reported through ``progress.note`` but does not fail the run:
-    its numbers are sound.
+    first. Every file is written atomically (temporary file + rename). A recorder failure is
+    reported through ``progress.note`` but does not fail the run: its numbers are sound.
     """
     path = task.run_dir(root)
     if path.exists():
         shutil.rmtree(path)
     path.mkdir(parents=True)
+    files: dict[str, bytes] = {}
+    if isinstance(outcome, Recorded):
+        files = outcome.files
+        if outcome.warning:
+            progress.note(f"warning: {task.label}: {outcome.warning}")
+        outcome = outcome.result
     if isinstance(outcome, RunResult):
         results.atomic_write_columns(path / results.TIMESERIES, outcome.timeseries)
         results.atomic_write_columns(path / results.PLAN, outcome.plan)
-        if record:
-            try:
-                from sensectl.recording import write_recordings
-
-                write_recordings(outcome, path, _metadata(task, metadata))
-            except Exception as exc:  # noqa: BLE001 - a recorder bug must not lose the run
-                progress.note(
-                    f"warning: {task.label}: recording failed: {type(exc).__name__}: {exc}"
-                )
+        for name, data in files.items():
+            results.atomic_write_bytes(path / name, data)
         row = dict(outcome.summary)
     else:
         row = dict(outcome)
@@ -556,7 +581,8 @@ def execute(
     tasks : every task of the sweep; those with a ``summary.json`` below ``root`` are skipped.
     root : the results folder (locked by the caller).
     make : builds the executor, only when some task remains.
-    record : write recordings (``sensectl.recording``) for each run.
+    record : recordings (``sensectl.recording``) for each run, encoded by the workers
+        (:func:`record_in_worker`) and written here.
     metadata : string metadata for the recordings (scenario, digest, ...).
     progress : where to report; silent by default.
     worker : the top-level worker function (picklable).
@@ -570,6 +596,8 @@ def execute(
     """
     progress = progress or SilentProgress()
     meta = metadata or {}
+    if record:
+        worker = functools.partial(record_in_worker, worker, meta)
     report = ExecutionReport(total=len(tasks))
     todo: deque[Task] = deque()
     for task in tasks:
@@ -611,8 +639,7 @@ def execute(
                                       f"each of {max_attempts} attempts: marked failed")
                     assert outcome is not None
                     writing = task.run_dir(root)
-                    row = write_run(root, task, outcome, record=record, metadata=meta,
-                                    progress=progress)
+                    row = write_run(root, task, outcome, progress=progress)
                     writing = None
                     del outcome
                     report.ran += 1

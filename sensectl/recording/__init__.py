@@ -16,6 +16,8 @@ Time is simulation time everywhere: Rerun's ``sim_time`` timeline and MCAP's ``l
 
 from __future__ import annotations
 
+import io
+import tempfile
 import time
 import uuid
 from collections.abc import Mapping
@@ -42,6 +44,7 @@ __all__ = [
     "time_ns",
     "view",
     "wrap_angle",
+    "encode_recordings",
     "write_recordings",
 ]
 
@@ -95,6 +98,25 @@ def write_recordings(result: RunResult, run_dir: Path, metadata: Mapping[str, st
     write_rrd(result, rrd, metadata)
     write_mcap(result, mcap, metadata)
     return [rrd, mcap]
+
+
+def encode_recordings(result: RunResult, metadata: Mapping[str, str]) -> dict[str, bytes]:
+    """The two recordings of :func:`write_recordings` as bytes, ``{file name: content}``.
+
+    For workers that do not share the results folder's file system (a sweep's workers encode,
+    its parent writes): the Rerun SDK writes only to a file, so its recording goes through a
+    private temporary folder; the MCAP one is written in memory.
+    """
+    from sensectl.recording.mcap import write_mcap_to
+    from sensectl.recording.rerun import write_rrd
+
+    with tempfile.TemporaryDirectory(prefix="sensectl-rrd-") as tmp:
+        path = Path(tmp) / RRD_NAME
+        write_rrd(result, path, metadata)
+        rrd = path.read_bytes()
+    buffer = io.BytesIO()
+    write_mcap_to(buffer, result, metadata)
+    return {RRD_NAME: rrd, MCAP_NAME: buffer.getvalue()}
 
 
 def view(run_dir: Path) -> None:

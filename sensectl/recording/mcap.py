@@ -40,7 +40,7 @@ import math
 from collections.abc import Mapping, Sequence
 from operator import itemgetter
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from foxglove_schemas_protobuf.Color_pb2 import Color
@@ -107,13 +107,18 @@ def write_mcap(result: RunResult, path: Path, metadata: Mapping[str, str]) -> No
         Completed by :func:`sensectl.recording.recording_metadata`; stored as the ``sensectl``
         metadata record.
     """
-    meta = recording_metadata(result, metadata)
     with atomic_output(Path(path)) as tmp, open(tmp, "wb") as fh:
-        writer = Writer(fh, compression=COMPRESSION)
-        writer.start(profile="", library="sensectl")
-        _write_run(writer, result)
-        writer.add_metadata("sensectl", dict(meta))
-        writer.finish()  # type: ignore[no-untyped-call]
+        write_mcap_to(fh, result, metadata)
+
+
+def write_mcap_to(stream: IO[bytes], result: RunResult, metadata: Mapping[str, str]) -> None:
+    """Write one run as MCAP to an open binary stream (a file or ``io.BytesIO``)."""
+    meta = recording_metadata(result, metadata)
+    writer = Writer(stream, compression=COMPRESSION)
+    writer.start(profile="", library="sensectl")
+    _write_run(writer, result)
+    writer.add_metadata("sensectl", dict(meta))
+    writer.finish()  # type: ignore[no-untyped-call]
 
 
 # --- writing ---------------------------------------------------------------------------------

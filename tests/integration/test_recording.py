@@ -819,3 +819,26 @@ def test_last_of_equal_times() -> None:
     assert last_of_equal_times(np.array([0.0, 0.0, 0.0, 0.1, 0.2, 0.2])).tolist() == [2, 3, 5]
     assert last_of_equal_times(np.array([0.0, 0.5])).tolist() == [0, 1]
     assert last_of_equal_times(np.zeros(0)).tolist() == []
+
+
+def test_encoded_recordings_equal_written_ones(
+    tmp_path: Path, run_dir: Path, result: RunResult
+) -> None:
+    """``encode_recordings`` (what a sweep's workers return) holds the same recordings as
+    ``write_recordings`` writes: the same entities and rows, the same MCAP messages."""
+    from sensectl.recording import encode_recordings
+
+    files = encode_recordings(result, METADATA)
+    assert sorted(files) == ["recording.mcap", "recording.rrd"]
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    encoded, written = _read_rrd(tmp_path / "recording.rrd"), _read_rrd(run_dir / "recording.rrd")
+    assert sorted(encoded) == sorted(written)
+    for entity in written:
+        assert sum(b.num_rows for b in encoded[entity]) == sum(b.num_rows for b in written[entity])
+    _, messages, metadata = _read_mcap(tmp_path / "recording.mcap")
+    _, messages_w, metadata_w = _read_mcap(run_dir / "recording.mcap")
+    assert sorted(metadata["sensectl"]) == sorted(metadata_w["sensectl"])
+    assert {k: len(v) for k, v in messages.items()} == {k: len(v) for k, v in messages_w.items()}
+    assert messages["/metrics"] == messages_w["/metrics"]  # decoded JSON rows, value for value
+    assert len(messages["/truth/pose"]) == len(result.timeseries["t"])

@@ -255,3 +255,74 @@ def test_results_stream_to_disk_with_bounded_memory(tmp_path: Path) -> None:
     # at most the in-flight results (plus the one being written) were ever alive together
     assert 1 <= PEAK[0] <= InlineExecutor.capacity + 1
     assert alive() == 0
+
+
+class RecordingProgress:
+    """A silent progress that keeps the notes."""
+
+    def __init__(self) -> None:
+        self.notes: list[str] = []
+
+    def start(self, total: int, done: int) -> None:
+        pass
+
+    def advance(self, task: Task, status: str) -> None:
+        pass
+
+    def note(self, message: str) -> None:
+        self.notes.append(message)
+
+    def stop(self) -> None:
+        pass
+
+
+def quick_config() -> RunConfig:
+    return load_scenario(QUICK).to_config()
+
+
+def test_recordings_are_encoded_by_the_worker_and_written_by_the_parent(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sensectl import sweep
+
+    config = quick_config()
+    tasks = [Task(planner=p, seed=0, config=config) for p in ("cre", "random")]
+    seen: list[type] = []
+    real = sweep.record_in_worker
+
+    def spy(worker: Any, metadata: dict[str, str], task: Task) -> Any:
+        outcome = real(worker, metadata, task)
+        seen.append(type(outcome))
+        return outcome
+
+    monkeypatch.setattr(sweep, "record_in_worker", spy)
+    report = execute(tasks, tmp_path, InlineExecutor, record=True, metadata={"scenario": "q"})
+    assert report.statuses == {"ok": 2}
+    assert seen == [sweep.Recorded, sweep.Recorded]
+    for task in tasks:
+        run = task.run_dir(tmp_path)
+        names = sorted(p.name for p in run.iterdir())
+        assert names == ["plan.parquet", "recording.mcap", "recording.rrd", "summary.json",
+                         "timeseries.parquet"]
+        assert (run / "recording.rrd").stat().st_size > 10_000
+        assert (run / "recording.mcap").read_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
+def test_a_recorder_failure_keeps_the_run_and_says_so(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sensectl.recording
+
+    def broken(*args: Any, **kwargs: Any) -> dict[str, bytes]:
+        raise RuntimeError("encoder bug (simulated)")
+
+    monkeypatch.setattr(sensectl.recording, "encode_recordings", broken)
+    tasks = [Task(planner="random", seed=0, config=quick_config())]
+    progress = RecordingProgress()
+    report = execute(tasks, tmp_path, InlineExecutor, record=True, progress=progress)
+    assert report.statuses == {"ok": 1}
+    run = tasks[0].run_dir(tmp_path)
+    assert sorted(p.name for p in run.iterdir()) == ["plan.parquet", "summary.json",
+                                                      "timeseries.parquet"]
+    assert len(progress.notes) == 1
+    assert "recording failed: RuntimeError: encoder bug (simulated)" in progress.notes[0]
