@@ -7,6 +7,9 @@ filter's information along a fixed path converges to the Riccati solution of eq.
 
 Updates use the Joseph form and linear solves (never an explicit inverse); covariances are
 symmetrised after every operation; the heading is wrapped.
+
+The closed loop runs the same algebra compiled, in one call per step
+(:func:`sensectl.core.loop_step.step`); these functions are its tested reference.
 """
 
 from __future__ import annotations
