@@ -232,44 +232,47 @@ def law_step(
     to rounding to composing ``information.coherency``/``regularity``/``energy`` with
     ``tasks.prioritized_velocity`` (``tests/unit/test_kernels.py`` checks it).
     """
-    cfg = problem.cfg
-    energy_left = problem.energy_budget - energy_spent
-    # The ascent's cap shrinks with the budget left: near the end of the path a fixed-size move
-    # of the last control points kinks the short remaining path and overspends the budget.
-    step_cap = cfg.step_cap * min(1.0, max(0.0, energy_left / problem.energy_budget))
     objective = planner.objective(problem, ctrl, s_t, info)
-    ascend = objective is not None and objective.value > 0.0
-    gradient = np.zeros(2 * problem.n_ctrl)
-    value = 1.0
-    if objective is not None and ascend:
-        gradient = np.ascontiguousarray(objective.gradient, dtype=np.float64)
-        value = float(objective.value)
-    gl_x, gl_w = kernels.gauss_legendre(problem.nodes_per_span)
     new_ctrl, o1, U, o3, kept_coherency, kept_regularity, kept_energy = kernels.law(
         np.ascontiguousarray(ctrl, dtype=np.float64),
         problem.knots,
         int(problem.degree),
         float(s_t),
         np.ascontiguousarray(q_hat, dtype=np.float64),
-        float(energy_left),
-        problem.T_inv,
-        problem.M,
-        float(cfg.delta_min),
-        float(cfg.delta_max),
-        gl_x,
-        gl_w,
-        float(cfg.gain_coherency),
-        float(cfg.gain_regularity),
-        float(cfg.gain_energy),
-        float(cfg.period),
-        float(cfg.gain_information),
-        float(step_cap),
-        gradient,
-        value,
-        ascend,
+        *_law_settings(problem, problem.energy_budget - energy_spent),
+        *_ascent(objective, 2 * problem.n_ctrl),
     )
     kept = (kept_coherency, kept_regularity, kept_energy)
     return LawStep(new_ctrl, o1, float(U), float(o3), objective, kept)
+
+
+#: ``kernels.law``'s arguments between ``q_hat`` and task 4's (see :func:`_law_settings`).
+LawSettings = tuple[
+    float, FloatArray, FloatArray, float, float, FloatArray, FloatArray,
+    float, float, float, float, float, float,
+]  # fmt: skip
+
+
+def _law_settings(problem: PlanningProblem, energy_left: float) -> LawSettings:
+    """The arguments of ``kernels.law`` after ``q_hat`` and before task 4's: the energy left,
+    T^{-1}, M, the regularity band, the quadrature rule, the gains, the period and the cap."""
+    cfg = problem.cfg
+    # The ascent's cap shrinks with the budget left: near the end of the path a fixed-size move
+    # of the last control points kinks the short remaining path and overspends the budget.
+    step_cap = cfg.step_cap * min(1.0, max(0.0, energy_left / problem.energy_budget))
+    gl_x, gl_w = kernels.gauss_legendre(problem.nodes_per_span)
+    return (
+        float(energy_left), problem.T_inv, problem.M, float(cfg.delta_min),
+        float(cfg.delta_max), gl_x, gl_w, float(cfg.gain_coherency), float(cfg.gain_regularity),
+        float(cfg.gain_energy), float(cfg.period), float(cfg.gain_information), float(step_cap),
+    )  # fmt: skip
+
+
+def _ascent(objective: Objective | None, n: int) -> tuple[FloatArray, float, bool]:
+    """Task 4's arguments of ``kernels.law``: (dJ/dp (n,), J, ascend); ascend only while J > 0."""
+    if objective is not None and objective.value > 0.0:
+        return np.ascontiguousarray(objective.gradient, dtype=np.float64), objective.value, True
+    return np.zeros(n), 1.0, False
 
 
 @dataclass(frozen=True)
@@ -296,19 +299,11 @@ def preplan(
 
     Exactly ``iterations`` calls of :func:`law_step` with ``s_t = 0`` and ``energy_spent = 0``
     (``tests/unit/test_preplanning.py``), with the per-update Python work cut to the two
-    compiled calls: the law's fixed arguments are prepared once. Stops at the first update
+    compiled calls: the law's settings are prepared once. Stops at the first update
     whose control points are not finite.
     """
-    cfg = problem.cfg
-    gl_x, gl_w = kernels.gauss_legendre(problem.nodes_per_span)
     q_hat = np.ascontiguousarray(q_hat, dtype=np.float64)
-    fixed = (
-        float(problem.energy_budget), problem.T_inv, problem.M, float(cfg.delta_min),
-        float(cfg.delta_max), gl_x, gl_w, float(cfg.gain_coherency), float(cfg.gain_regularity),
-        float(cfg.gain_energy), float(cfg.period), float(cfg.gain_information),
-        float(cfg.step_cap),
-    )  # fmt: skip
-    no_gradient = np.zeros(2 * problem.n_ctrl)
+    settings = _law_settings(problem, problem.energy_budget)  # nothing spent before t0
     n_ctrl = problem.n_ctrl
     ctrls = np.empty((iterations + 1, n_ctrl, 2))
     values = np.full(iterations, np.nan)
@@ -322,11 +317,9 @@ def preplan(
         if objective is not None:
             values[k] = objective.value
             matrices[k] = objective.matrix
-        if objective is not None and objective.value > 0.0:
-            args = (objective.gradient, float(objective.value), True)
-        else:
-            args = (no_gradient, 1.0, False)
-        new, o1, *_ = law(current, knots, degree, 0.0, q_hat, *fixed, *args)
+        new, o1, *_ = law(
+            current, knots, degree, 0.0, q_hat, *settings, *_ascent(objective, 2 * n_ctrl)
+        )
         if not loop_step.finite(new):
             return Preplan(k, True, ctrls[: k + 1], values[:k], matrices[:k], o1)
         ctrls[k + 1] = new

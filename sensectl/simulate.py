@@ -7,12 +7,13 @@ Per simulation step of length dt (the last one shortened so that the path ends e
 3. the EKF predicts with u (the OG planner's filter with V = 0 unless configured otherwise);
 4. the markers measure squared distances with noise N(0, R/dt); the EKF updates;
 5. s advances by the timing law ds/dt = v / |gamma'(s)| (midpoint rule);
-
-(items 1-5 are one compiled call, :func:`sensectl.core.loop_step.step`)
 6. every planner period the control points move one step of the task law (``planners.law_step``),
    until less than ``FINAL_PLAN_FRACTION`` of the budget is left (the plan is then final).
 
-Before the robot moves, the planner iterates the law from q_hat(t0) (pre-planning). Besides the
+Items 1-5 are one compiled call, :func:`sensectl.core.loop_step.step`.
+
+Before the robot moves, the planner iterates the law from q_hat(t0) (pre-planning,
+``planners.preplan``). Besides the
 filter's own covariance, two covariances are propagated on the same linearisation: the
 *consistent* one (optimal gain, true V) and the *actual* one (the filter's gains, true V).
 
@@ -35,7 +36,7 @@ from sensectl.config import RunConfig
 from sensectl.core import ekf, kernels, loop_step, unicycle
 from sensectl.core.ekf import Belief
 from sensectl.initial_paths import random_path, straight_path
-from sensectl.planners import LawStep, PlanningProblem, law_step, make_planner, preplan
+from sensectl.planners import PlanningProblem, law_step, make_planner, preplan
 from sensectl.runresult import (
     BELIEF_COLUMNS,
     COV_COLUMNS,
@@ -143,18 +144,12 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     last_coh = np.zeros(3)
     min_speed = math.inf
 
-    def record_plan(step: LawStep, ctrl_before: FloatArray) -> None:
-        objective = step.objective
+    def record_plan(ctrl_before: FloatArray, cost: float, matrix: FloatArray) -> None:
+        """One plan row: the control points an update started from and task 4's measure."""
         plan_log.add(
-            t,
-            s,
-            ctrl_before,
-            belief.mean,
-            belief.cov,
-            math.nan if objective is None else objective.value,
-            problem.energy_budget - energy_spent,
-            no_matrix if objective is None else objective.matrix,
-        )
+            t, s, ctrl_before, belief.mean, belief.cov, cost,
+            problem.energy_budget - energy_spent, matrix,
+        )  # fmt: skip
 
     def planner_update(info: FloatArray) -> None:
         nonlocal ctrl, planner_time, iterations, last_coh
@@ -164,7 +159,11 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         iterations += 1
         if not loop_step.finite(step.ctrl):
             raise Diverged("non-finite control points")
-        record_plan(step, ctrl)
+        objective = step.objective
+        if objective is None:
+            record_plan(ctrl, math.nan, no_matrix)
+        else:
+            record_plan(ctrl, objective.value, objective.matrix)
         last_coh = step.coherency_error
         ctrl = step.ctrl
 
@@ -184,12 +183,8 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         )  # fmt: skip
         planner_time += time.perf_counter() - tic
         iterations += pre.done + int(pre.diverged)
-        energy_left = problem.energy_budget - energy_spent
         for k in range(pre.done):
-            plan_log.add(
-                t, s, pre.ctrls[k], belief.mean, belief.cov, pre.values[k], energy_left,
-                pre.matrices[k],
-            )  # fmt: skip
+            record_plan(pre.ctrls[k], pre.values[k], pre.matrices[k])
         if pre.diverged:
             raise Diverged("non-finite control points")
         ctrl = np.ascontiguousarray(pre.ctrls[pre.done])
