@@ -79,20 +79,6 @@ def _mm(A: FloatArray, B: FloatArray) -> FloatArray:
 
 
 @_jit
-def _mmt(A: FloatArray, B: FloatArray) -> FloatArray:
-    """A B^T for small matrices, by loops."""
-    n, k, m = A.shape[0], A.shape[1], B.shape[0]
-    C = np.zeros((n, m))
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for e in range(k):
-                acc += A[i, e] * B[j, e]
-            C[i, j] = acc
-    return C
-
-
-@_jit
 def _mv(A: FloatArray, x: FloatArray) -> FloatArray:
     """A x for a small matrix, by loops."""
     y = np.zeros(A.shape[0])
@@ -124,7 +110,7 @@ def _process_noise(theta: float, T: FloatArray, V: FloatArray, h: float) -> Floa
         B[0, j] = c * T[0, j]
         B[1, j] = sn * T[0, j]
         B[2, j] = T[1, j]
-    Q = _mmt(_mm(B, V), B)
+    Q = _mm(_mm(B, V), B.T)
     for i in range(3):
         for j in range(3):
             Q[i, j] *= h
@@ -134,7 +120,7 @@ def _process_noise(theta: float, T: FloatArray, V: FloatArray, h: float) -> Floa
 @_jit
 def _predict(P: FloatArray, F: FloatArray, Q: FloatArray) -> FloatArray:
     """F P F^T + Q, symmetrised, shape (3, 3)."""
-    Pn = _mmt(_mm(F, P), F)
+    Pn = _mm(_mm(F, P), F.T)
     for i in range(3):
         for j in range(3):
             Pn[i, j] += Q[i, j]
@@ -146,7 +132,7 @@ def _gain(P: FloatArray, H: FloatArray, R_step: FloatArray) -> tuple[bool, Float
     """K = P H^T S^{-1}, S = H P H^T + R_step (m, m), by a Cholesky solve; (ok, K (3, m))."""
     m = H.shape[0]
     HP = _mm(H, P)
-    S = _mmt(HP, H)
+    S = _mm(HP, H.T)
     for i in range(m):
         for j in range(m):
             S[i, j] += R_step[i, j]
@@ -190,8 +176,8 @@ def _joseph(P: FloatArray, H: FloatArray, R_step: FloatArray, K: FloatArray) -> 
     for i in range(3):
         for j in range(3):
             IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
-    Pn = _mmt(_mm(IKH, P), IKH)
-    KRK = _mmt(_mm(K, R_step), K)
+    Pn = _mm(_mm(IKH, P), IKH.T)
+    KRK = _mm(_mm(K, R_step), K.T)
     for i in range(3):
         for j in range(3):
             Pn[i, j] += KRK[i, j]
