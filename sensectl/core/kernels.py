@@ -234,6 +234,24 @@ def _project_p(
 # --------------------------------------------------------------------------------------------
 
 
+@_jit_inline
+def _plus_symmetric(
+    m00: float, m01: float, m02: float, m11: float, m12: float, m22: float, Y_add: FloatArray
+) -> FloatArray:
+    """The symmetric matrix of the six unique entries m plus the symmetric part of Y_add, (3, 3)."""
+    M = np.empty((3, 3))
+    M[0, 0] = m00 + Y_add[0, 0]
+    M[0, 1] = m01 + 0.5 * (Y_add[0, 1] + Y_add[1, 0])
+    M[0, 2] = m02 + 0.5 * (Y_add[0, 2] + Y_add[2, 0])
+    M[1, 1] = m11 + Y_add[1, 1]
+    M[1, 2] = m12 + 0.5 * (Y_add[1, 2] + Y_add[2, 1])
+    M[2, 2] = m22 + Y_add[2, 2]
+    M[1, 0] = M[0, 1]
+    M[2, 0] = M[0, 2]
+    M[2, 1] = M[1, 2]
+    return M
+
+
 @_jit
 def _schatten_cotangent(M: FloatArray, mu: float) -> tuple[float, FloatArray]:
     """||M||_mu (eq. 9) and Lambda = d||M||_mu / dM = sum_i w_i v_i v_i^T, shape (3, 3).
@@ -466,16 +484,7 @@ def cre_cost_grad(
         y12 = y12 + h6 * s4
         y22 = y22 + h6 * s5
 
-    M = np.empty((3, 3))
-    M[0, 0] = y00 + Y_add[0, 0]
-    M[0, 1] = y01 + 0.5 * (Y_add[0, 1] + Y_add[1, 0])
-    M[0, 2] = y02 + 0.5 * (Y_add[0, 2] + Y_add[2, 0])
-    M[1, 1] = y11 + Y_add[1, 1]
-    M[1, 2] = y12 + 0.5 * (Y_add[1, 2] + Y_add[2, 1])
-    M[2, 2] = y22 + Y_add[2, 2]
-    M[1, 0] = M[0, 1]
-    M[2, 0] = M[0, 2]
-    M[2, 1] = M[1, 2]
+    M = _plus_symmetric(y00, y01, y02, y11, y12, y22, Y_add)
     value, Lm = _schatten_cotangent(M, mu)
 
     # backward sweep: L = dJ/dY_k (six scalars) through the stages in reverse; the cotangent
@@ -650,16 +659,7 @@ def og_cost_grad(
         sa = sa + h6 * (-dy0 - 2.0 * dym - 2.0 * dym - dy1)
         sb = sb + h6 * (dx0 + 2.0 * dxm + 2.0 * dxm + dx1)
 
-    M = np.empty((3, 3))
-    M[0, 0] = g00 + Y_add[0, 0]
-    M[0, 1] = g01 + 0.5 * (Y_add[0, 1] + Y_add[1, 0])
-    M[0, 2] = g02 + 0.5 * (Y_add[0, 2] + Y_add[2, 0])
-    M[1, 1] = g11 + Y_add[1, 1]
-    M[1, 2] = g12 + 0.5 * (Y_add[1, 2] + Y_add[2, 1])
-    M[2, 2] = g22 + Y_add[2, 2]
-    M[1, 0] = M[0, 1]
-    M[2, 0] = M[0, 2]
-    M[2, 1] = M[1, 2]
+    M = _plus_symmetric(g00, g01, g02, g11, g12, g22, Y_add)
     value, Lm = _schatten_cotangent(M, mu)
 
     # backward sweep: (abar, bbar) = dJ/d(a_{k+1}, b_{k+1})
