@@ -385,16 +385,7 @@ def test_rrd_embeds_blueprint(run_dir: Path) -> None:
 
 
 def test_rerun_cli_verifies_rrd(run_dir: Path) -> None:
-    exe = _rerun_cli()
-    help_ = subprocess.run([exe, "rrd", "--help"], capture_output=True, text=True, timeout=60)
-    if "verify" not in help_.stdout:
-        pytest.skip("this rerun CLI has no `rrd verify`")
-    proc = subprocess.run(
-        [exe, "rrd", "verify", run_dir / "recording.rrd"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    proc = _rerun_cli_check("rrd", "verify", run_dir / "recording.rrd")
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 
@@ -408,18 +399,18 @@ def _rerun_cli() -> Path:
     return Path(found)
 
 
+def _rerun_cli_check(group: str, command: str, path: Path) -> subprocess.CompletedProcess[str]:
+    """``rerun GROUP COMMAND PATH``; skipped where this rerun CLI lacks the command."""
+    exe = _rerun_cli()
+    help_ = subprocess.run([exe, group, "--help"], capture_output=True, text=True, timeout=60)
+    if command not in help_.stdout:
+        pytest.skip(f"this rerun CLI has no `{group} {command}`")
+    return subprocess.run([exe, group, command, path], capture_output=True, text=True, timeout=60)
+
+
 def test_rerun_cli_checks_mcap(run_dir: Path) -> None:
     """An independent MCAP reader (rerun's, in Rust) finds no structural or timeline issue."""
-    exe = _rerun_cli()
-    help_ = subprocess.run([exe, "mcap", "--help"], capture_output=True, text=True, timeout=60)
-    if "check" not in help_.stdout:
-        pytest.skip("this rerun CLI has no `mcap check`")
-    proc = subprocess.run(
-        [exe, "mcap", "check", run_dir / "recording.mcap"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    proc = _rerun_cli_check("mcap", "check", run_dir / "recording.mcap")
     assert proc.returncode == 0, proc.stderr[-2000:]
     from sensectl.recording.mcap import TOPICS
 
