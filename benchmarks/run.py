@@ -147,16 +147,10 @@ def kernel_figures(quick: bool) -> Figures:
 
 _JIT_SNIPPET = """
 import json, time
-from dataclasses import replace
 t0 = time.perf_counter()
-from sensectl.config import RunConfig
-from sensectl.simulate import run
+from sensectl.simulate import warm_up
 t1 = time.perf_counter()
-config = RunConfig()
-tiny = replace(config, planner=replace(config.planner, preplan_iterations=1),
-               simulation=replace(config.simulation, time_cap=0.03))
-for planner in ("cre", "og", "random"):
-    run(tiny, planner, 0)   # touches every compiled function of a run
+warm_up()   # one tiny run per planner: touches every compiled function of a run
 t2 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "first_runs_s": t2 - t1}))
 """
