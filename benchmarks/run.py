@@ -218,16 +218,16 @@ def _sweep_seconds(n_seeds: int, jobs: int) -> float:
     once started by an earlier sweep of this process, is reused: pool start-up included, the
     fork server's own start-up not)."""
     from sensectl.scenario import load_scenario
-    from sensectl.sweep import SweepOptions, run_sweep
+    from sensectl.sweep import SweepRequest, run_sweep
 
     scenario = load_scenario(ROOT / "scenarios" / "fig2.toml")
     with tempfile.TemporaryDirectory(prefix="sensectl-sweep-") as tmp:
-        options = SweepOptions(
+        request = SweepRequest(
             out=Path(tmp) / "fig2", seeds=tuple(range(n_seeds)), jobs=jobs, record=False,
             force=True,
         )
         t0 = time.perf_counter()
-        outcome = run_sweep(scenario, options)
+        outcome = run_sweep(scenario, request)
         elapsed = time.perf_counter() - t0
         if outcome.report.ran != len(outcome.tasks):
             raise RuntimeError(f"sweep ran {outcome.report.ran} of {len(outcome.tasks)} tasks")
@@ -313,10 +313,10 @@ _RSS_SNIPPET = """
 import json, resource, sys, tempfile
 from pathlib import Path
 from sensectl.scenario import load_scenario
-from sensectl.sweep import SweepOptions, run_sweep
+from sensectl.sweep import SweepRequest, run_sweep
 scenario = load_scenario(Path("scenarios") / "fig2.toml")
 with tempfile.TemporaryDirectory() as tmp:
-    run_sweep(scenario, SweepOptions(out=Path(tmp) / "out", seeds=tuple(range(int(sys.argv[1]))),
+    run_sweep(scenario, SweepRequest(out=Path(tmp) / "out", seeds=tuple(range(int(sys.argv[1]))),
                                      jobs=2, record=False, force=True))
 print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """

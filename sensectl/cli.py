@@ -1,12 +1,14 @@
 """The ``sensectl`` command line: thin Typer commands (parse -> validate -> call -> format errors).
 
-Commands: ``validate``, ``schema``, ``run``, ``sweep``, ``report``, ``view`` (see ``design.md``,
-"The command line"). stdout carries each command's result (tables, paths, JSON); progress bars,
-notes and errors go to stderr. Exit codes: 0 success, 2 bad input (nothing is written), 1 some run
-not ``ok`` (after all the others finished), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
+Commands: ``validate``, ``schema``, ``run``, ``sweep``, ``report``, ``view`` (``docs/method.md``,
+"Results contract"). stdout carries each command's result (tables, paths, JSON); progress bars,
+notes and errors go to stderr. Exit codes: 0 success, 2 bad input (nothing is written), 1 some
+run not ``ok`` (after all the others finished), 130 interrupted (Ctrl-C), 143 terminated
+(SIGTERM).
 
-The work happens in :mod:`sensectl.sweep`; this module only turns options into a
-:class:`~sensectl.sweep.SweepOptions` model and results into text.
+The work happens in :mod:`sensectl.sweep`; this module only turns options into a validated
+:class:`~sensectl.cli_options.SweepOptions` (which names the options in its messages) and
+results into text.
 """
 
 from __future__ import annotations
@@ -23,13 +25,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn
 
 import typer
-from pydantic import ValidationError
 
 if TYPE_CHECKING:
     from rich.console import Console
 
+    from sensectl.cli_options import SweepOptions
     from sensectl.scenario import Scenario
-    from sensectl.sweep import SweepOptions, SweepOutcome, Task
+    from sensectl.sweep import SweepOutcome, Task
 
 app = typer.Typer(
     name="sensectl",
@@ -38,12 +40,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_show_locals=False,
 )
-
-#: Option spelled on the command line for each SweepOptions field (error messages).
-_OPTION_NAMES = {
-    "out": "--out", "seeds": "--seeds", "planners": "--planner", "executor": "--executor",
-    "jobs": "--jobs", "scheduler": "--scheduler", "record": "--record", "force": "--force",
-}
 
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
 OutOpt = Annotated[
@@ -89,25 +85,16 @@ def _load(path: Path) -> Scenario:
 
 
 def _options(names: dict[str, str] | None = None, **fields: Any) -> SweepOptions:
-    """Build the options model or exit 2 with one ``error: --option: problem`` line each.
+    """Build the validated options or exit 2 with one ``error: --option: problem`` line each.
 
     ``names`` overrides the option spelled for a field (``run`` says ``--seed``).
     """
-    from sensectl.sweep import SweepOptions
+    from sensectl.cli_options import OptionsError, sweep_options
 
-    spelled = {**_OPTION_NAMES, **(names or {})}
     try:
-        return SweepOptions(**fields)
-    except ValidationError as exc:
-        lines = []
-        for err in exc.errors():
-            field = str(err["loc"][0]) if err["loc"] else ""
-            name = spelled.get(field, field)
-            message = str(err["msg"]).removeprefix("Value error, ")
-            if err["type"] in ("greater_than_equal", "greater_than", "less_than_equal"):
-                message = f"{message} (got {err['input']})"
-            lines.append(f"{name}: {message}" if name else message)
-        _fail(lines)
+        return sweep_options(names, **fields)
+    except OptionsError as exc:
+        _fail(exc.problems)
 
 
 @contextlib.contextmanager
@@ -205,7 +192,9 @@ def _err_pos(row: dict[str, Any]) -> float:
 
 
 def _execute(scenario: Scenario, options: SweepOptions, *, label: str, quiet: bool) -> SweepOutcome:
-    """Run the sweep engine with a progress bar; map its errors to exit codes."""
+    """Run the sweep engine with a progress bar; map its errors to exit codes and to lines
+    naming the options that fix them."""
+    from sensectl.cli_options import folder_problems
     from sensectl.sweep import SweepError, run_sweep
 
     console = _stderr()
@@ -214,7 +203,7 @@ def _execute(scenario: Scenario, options: SweepOptions, *, label: str, quiet: bo
         with _sigterm_as_interrupt():
             return run_sweep(scenario, options, progress=progress)
     except SweepError as exc:
-        _fail(exc.problems)
+        _fail(folder_problems(exc))
     except KeyboardInterrupt as exc:
         progress.stop()
         console.print("interrupted: finished runs are kept; run the same command again to resume",

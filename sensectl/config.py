@@ -8,6 +8,7 @@ simulation never imports pydantic or reads files.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 PLANNER_NAMES = ("cre", "og", "random")
 
@@ -47,7 +48,7 @@ class PathConfig:
     degree: int = 3  # alpha
     energy: float = 15.46  # E_bar, eq. (6)
     energy_weight: tuple[float, float] = (0.01, 0.01)  # diag M (= r^2 I: rim speeds)
-    initial: str = "straight"  # "straight" | "random": the optimising planners' initial guess
+    initial: Literal["straight", "random"] = "straight"  # the optimising planners' first guess
     random_turn_std: float = 0.6  # [rad] std of the heading change between random control points
     random_turn_max: float = 1.2  # [rad] clip of that heading change (no cusps)
 
@@ -67,9 +68,8 @@ class PlannerConfig:
     delta_max: float = 2.0  # regularity: the potential vanishes above this [m]
     preplan_iterations: int = 3000  # task-law iterations from q_hat(t0) before the robot moves
     og_models_actuation_noise: bool = False  # OG's EKF uses V (True) or V = 0 (False, the paper)
-    prediction: str = (
-        "propagated"  # "propagated" (eq. 7 from the filter's P^-1) | "sum" (Problem 2)
-    )
+    # "propagated" (eq. 7 from the filter's P^-1) | "sum" (Problem 2's literal sum)
+    prediction: Literal["propagated", "sum"] = "propagated"
 
 
 @dataclass(frozen=True)

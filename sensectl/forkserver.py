@@ -1,10 +1,10 @@
 """The process pool's fork server: what it preloads, and starting it early.
 
-Workers of ``sweep.ProcessExecutor`` are forked from one server process per sweep that has
-imported :data:`PRELOAD` (the last module runs one tiny run per planner, so the compiled code is
-in memory before any worker exists). The server starts on the pool's first task unless
-:func:`start` ran before: the CLI calls it as soon as the scenario is valid, so that the
-server's imports (~1 s) overlap the parent's own instead of following them. If the command then
+Workers of :class:`sensectl.sweep.executors.ProcessExecutor` are forked from one server process
+per sweep that has imported :data:`PRELOAD` (the last module runs one tiny run per planner, so
+the compiled code is in memory before any worker exists). The server starts on the pool's first
+task unless :func:`start` ran before: the CLI calls it as soon as the scenario is valid, so that
+the server's imports (~1 s) overlap the parent's own instead of following them. If the command then
 stops (a bad option: exit 2), the server ends by itself when its imports are done: it writes
 nothing and holds no lock.
 

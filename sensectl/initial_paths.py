@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.config import PathConfig
-from sensectl.core import bspline, information
+from sensectl.core import bspline, tasks
 
 FloatArray = NDArray[np.float64]
 
@@ -23,7 +23,7 @@ FloatArray = NDArray[np.float64]
 def _energy(
     ctrl: FloatArray, knots: FloatArray, degree: int, T_inv: FloatArray, M: FloatArray
 ) -> float:
-    return information.energy(ctrl, knots, degree, 0.0, T_inv, M, 16)[0]
+    return tasks.energy(ctrl, knots, degree, 0.0, T_inv, M, 16)[0]
 
 
 def straight_path(

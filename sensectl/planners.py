@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,50 +40,143 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class PlanningProblem:
-    """The fixed data of one run's planning problem (built once from a :class:`RunConfig`)."""
+    """The fixed data of one run's planning problem (built once from a :class:`RunConfig`).
 
-    knots: FloatArray
-    degree: int
+    ``spline``, ``information`` and ``law`` are what the compiled kernels read
+    (:mod:`sensectl.core.kernels.specs`); ``packed`` holds them as the plain tuples the kernels
+    are called with (cheaper to dispatch than NamedTuples).
+    """
+
+    spline: kernels.SplineSpec
+    information: kernels.InformationSpec
+    law: kernels.LawSettings
     n_ctrl: int
-    markers: FloatArray  # (m, 2)
     R: FloatArray  # (m, m) measurement-noise intensity
-    R_inv: FloatArray
     V: FloatArray  # (2, 2) actuation-noise intensity
     T: FloatArray  # (2, 2) wheel matrix
-    T_inv: FloatArray
-    W: FloatArray  # T V T^T
-    M: FloatArray  # (2, 2) energy weight
-    speed: float
-    energy_budget: float
     nodes_per_span: int
     cfg: PlannerConfig
+    packed: PackedSpecs
+
+    @property
+    def knots(self) -> FloatArray:
+        return self.spline.knots
+
+    @property
+    def degree(self) -> int:
+        return self.spline.degree
+
+    @property
+    def markers(self) -> FloatArray:  # (m, 2)
+        return self.information.markers
+
+    @property
+    def R_inv(self) -> FloatArray:
+        return self.information.R_inv
+
+    @property
+    def W(self) -> FloatArray:  # T V T^T
+        return self.information.W
+
+    @property
+    def speed(self) -> float:
+        return self.information.speed
+
+    @property
+    def T_inv(self) -> FloatArray:
+        return self.law.T_inv
+
+    @property
+    def M(self) -> FloatArray:  # (2, 2) energy weight
+        return self.law.M
+
+    @property
+    def energy_budget(self) -> float:
+        return self.law.energy_budget
 
     @staticmethod
     def from_config(config: RunConfig) -> PlanningProblem:
+        """The problem of a run configuration: R = diag, V = diag, M = diag, T from r and b."""
         path = config.path
-        knots = bspline.clamped_uniform_knots(path.control_points, path.degree)
-        markers = np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2)
-        R = np.diag(np.asarray(config.sensing.measurement_noise, dtype=float))
-        V = np.diag(np.asarray(config.sensing.actuation_noise, dtype=float))
-        T = unicycle.wheel_matrix(config.robot.wheel_radius, config.robot.wheel_base)
-        n_spans = path.control_points - path.degree
-        return PlanningProblem(
-            knots=knots,
-            degree=path.degree,
+        return PlanningProblem.assemble(
             n_ctrl=path.control_points,
-            markers=markers,
-            R=R,
-            R_inv=np.asarray(np.linalg.solve(R, np.eye(R.shape[0])), dtype=np.float64),
-            V=V,
-            T=T,
-            T_inv=np.asarray(np.linalg.solve(T, np.eye(2)), dtype=np.float64),
-            W=T @ V @ T.T,
+            degree=path.degree,
+            markers=np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2),
+            R=np.diag(np.asarray(config.sensing.measurement_noise, dtype=float)),
+            V=np.diag(np.asarray(config.sensing.actuation_noise, dtype=float)),
+            T=unicycle.wheel_matrix(config.robot.wheel_radius, config.robot.wheel_base),
             M=np.diag(np.asarray(path.energy_weight, dtype=float)),
-            speed=config.robot.speed,
-            energy_budget=path.energy,
-            nodes_per_span=max(4, -(-config.planner.quadrature_nodes // n_spans)),
+            speed=float(config.robot.speed),
+            energy_budget=float(path.energy),
             cfg=config.planner,
         )
+
+    @staticmethod
+    def assemble(
+        *,
+        n_ctrl: int,
+        degree: int,
+        markers: FloatArray,
+        R: FloatArray,
+        V: FloatArray,
+        T: FloatArray,
+        M: FloatArray,
+        speed: float,
+        energy_budget: float,
+        cfg: PlannerConfig,
+    ) -> PlanningProblem:
+        """The problem from its matrices (any symmetric positive-definite R, V and M).
+
+        markers (m, 2); R (m, m); V (2, 2); T (2, 2) the wheel matrix; M (2, 2) the energy
+        weight; the clamped uniform knots of ``n_ctrl`` control points of ``degree``.
+        """
+        knots = bspline.clamped_uniform_knots(n_ctrl, degree)
+        nodes_per_span = max(4, -(-cfg.quadrature_nodes // (n_ctrl - degree)))
+        gl_x, gl_w = kernels.gauss_legendre(nodes_per_span)
+        spline = kernels.SplineSpec(knots, degree)
+        information = kernels.InformationSpec(
+            markers=markers,
+            R_inv=np.asarray(np.linalg.solve(R, np.eye(R.shape[0])), dtype=np.float64),
+            W=T @ V @ T.T,
+            speed=float(speed),
+            n_steps=cfg.horizon_steps,
+            mu=float(cfg.schatten_mu),
+        )
+        law = kernels.LawSettings(
+            T_inv=np.asarray(np.linalg.solve(T, np.eye(2)), dtype=np.float64),
+            M=M,
+            gl_x=gl_x,
+            gl_w=gl_w,
+            energy_budget=float(energy_budget),
+            **{name: float(getattr(cfg, name)) for name in _LAW_PLANNER_FIELDS},
+        )
+        return PlanningProblem(
+            spline=spline,
+            information=information,
+            law=law,
+            n_ctrl=n_ctrl,
+            R=R,
+            V=V,
+            T=T,
+            nodes_per_span=nodes_per_span,
+            cfg=cfg,
+            packed=PackedSpecs(tuple(spline), tuple(information), tuple(law)),
+        )
+
+
+@dataclass(frozen=True)
+class PackedSpecs:
+    """The specs of a :class:`PlanningProblem` as plain tuples, as the kernels are called."""
+
+    spline: tuple[Any, ...]
+    information: tuple[Any, ...]
+    law: tuple[Any, ...]
+
+
+#: Fields of :class:`~sensectl.core.kernels.LawSettings` taken by name from PlannerConfig.
+_LAW_PLANNER_FIELDS = tuple(
+    name for name in kernels.LawSettings._fields if name in PlannerConfig.__dataclass_fields__
+)
 
 
 @dataclass(frozen=True)
@@ -121,18 +214,8 @@ class CREPlanner:
         zero = np.zeros((3, 3))
         start, add = (info, zero) if problem.cfg.prediction == "propagated" else (zero, info)
         value, grad, matrix = kernels.cre_cost_grad(
-            np.ascontiguousarray(ctrl),
-            problem.knots,
-            problem.degree,
-            float(s_t),
-            start,
-            add,
-            problem.markers,
-            problem.R_inv,
-            problem.W,
-            problem.speed,
-            problem.cfg.horizon_steps,
-            problem.cfg.schatten_mu,
+            np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t), start, add,
+            problem.packed.information,
         )
         return Objective(float(value), grad, matrix)
 
@@ -149,16 +232,8 @@ class OGPlanner:
         self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
     ) -> Objective:
         value, grad, matrix = kernels.og_cost_grad(
-            np.ascontiguousarray(ctrl),
-            problem.knots,
-            problem.degree,
-            float(s_t),
-            info,
-            problem.markers,
-            problem.R_inv,
-            problem.speed,
-            problem.cfg.horizon_steps,
-            problem.cfg.schatten_mu,
+            np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t), info,
+            problem.packed.information,
         )
         return Objective(float(value), grad, matrix)
 
@@ -228,44 +303,22 @@ def law_step(
     Task 4's measure comes from ``planner.objective``; everything else is one compiled call,
     :func:`sensectl.core.kernels.law`: tasks 1-3 (coherency, regularity while U > 0, energy)
     composed by strict priority, plus the ascent of log J in their null space, capped at
-    ``step_cap`` times the fraction of the energy budget left. Equal up
-    to rounding to composing ``information.coherency``/``regularity``/``energy`` with
-    ``tasks.prioritized_velocity`` (``tests/unit/test_kernels.py`` checks it).
+    ``step_cap`` times the fraction of the energy budget left. Equal up to rounding to composing
+    ``tasks.coherency``/``regularity``/``energy`` with ``tasks.prioritized_velocity``
+    (``tests/unit/test_kernels.py`` checks it).
     """
     objective = planner.objective(problem, ctrl, s_t, info)
     new_ctrl, o1, U, o3, kept_coherency, kept_regularity, kept_energy = kernels.law(
         np.ascontiguousarray(ctrl, dtype=np.float64),
-        problem.knots,
-        int(problem.degree),
+        problem.packed.spline,
         float(s_t),
         np.ascontiguousarray(q_hat, dtype=np.float64),
-        *_law_settings(problem, problem.energy_budget - energy_spent),
+        float(problem.energy_budget - energy_spent),
+        problem.packed.law,
         *_ascent(objective, 2 * problem.n_ctrl),
     )
     kept = (kept_coherency, kept_regularity, kept_energy)
     return LawStep(new_ctrl, o1, float(U), float(o3), objective, kept)
-
-
-#: ``kernels.law``'s arguments between ``q_hat`` and task 4's (see :func:`_law_settings`).
-LawSettings = tuple[
-    float, FloatArray, FloatArray, float, float, FloatArray, FloatArray,
-    float, float, float, float, float, float,
-]  # fmt: skip
-
-
-def _law_settings(problem: PlanningProblem, energy_left: float) -> LawSettings:
-    """The arguments of ``kernels.law`` after ``q_hat`` and before task 4's: the energy left,
-    T^{-1}, M, the regularity band, the quadrature rule, the gains, the period and the cap."""
-    cfg = problem.cfg
-    # The ascent's cap shrinks with the budget left: near the end of the path a fixed-size move
-    # of the last control points kinks the short remaining path and overspends the budget.
-    step_cap = cfg.step_cap * min(1.0, max(0.0, energy_left / problem.energy_budget))
-    gl_x, gl_w = kernels.gauss_legendre(problem.nodes_per_span)
-    return (
-        float(energy_left), problem.T_inv, problem.M, float(cfg.delta_min),
-        float(cfg.delta_max), gl_x, gl_w, float(cfg.gain_coherency), float(cfg.gain_regularity),
-        float(cfg.gain_energy), float(cfg.period), float(cfg.gain_information), float(step_cap),
-    )  # fmt: skip
 
 
 def _ascent(objective: Objective | None, n: int) -> tuple[FloatArray, float, bool]:
@@ -299,11 +352,10 @@ def preplan(
 
     Exactly ``iterations`` calls of :func:`law_step` with ``s_t = 0`` and ``energy_spent = 0``
     (``tests/unit/test_preplanning.py``), with the per-update Python work cut to the two
-    compiled calls: the law's settings are prepared once. Stops at the first update
-    whose control points are not finite.
+    compiled calls. Stops at the first update whose control points are not finite.
     """
     q_hat = np.ascontiguousarray(q_hat, dtype=np.float64)
-    settings = _law_settings(problem, problem.energy_budget)  # nothing spent before t0
+    energy_left = float(problem.energy_budget)  # nothing spent before t0
     n_ctrl = problem.n_ctrl
     ctrls = np.empty((iterations + 1, n_ctrl, 2))
     values = np.full(iterations, np.nan)
@@ -311,14 +363,14 @@ def preplan(
     o1 = np.zeros(3)
     current = np.ascontiguousarray(ctrl, dtype=np.float64)
     ctrls[0] = current
-    law, degree, knots = kernels.law, int(problem.degree), problem.knots
+    law, spline, settings = kernels.law, problem.packed.spline, problem.packed.law
     for k in range(iterations):
         objective = planner.objective(problem, current, 0.0, info)
         if objective is not None:
             values[k] = objective.value
             matrices[k] = objective.matrix
         new, o1, *_ = law(
-            current, knots, degree, 0.0, q_hat, *settings, *_ascent(objective, 2 * n_ctrl)
+            current, spline, 0.0, q_hat, energy_left, settings, *_ascent(objective, 2 * n_ctrl)
         )
         if not loop_step.finite(new):
             return Preplan(k, True, ctrls[: k + 1], values[:k], matrices[:k], o1)

@@ -1,6 +1,6 @@
 """The results contract on disk: run folders, atomic writes, and a loader for notebooks.
 
-Layout (see README, "Results")::
+Layout (``docs/method.md``, "Results contract"; README, "Results folder")::
 
     DIR/manifest.json
     DIR/summary.parquet
@@ -10,13 +10,14 @@ Layout (see README, "Results")::
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
 import platform
+import secrets
 import socket
 import subprocess
-import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -52,34 +53,80 @@ def run_dir(root: Path, planner: str, seed: int, point: str | None = None) -> Pa
     return base / planner / f"seed-{seed}"
 
 
-def _file_mode() -> int:
-    """Permissions of a file created the ordinary way (0o666 minus the umask).
+#: Attempts at a fresh temporary name before giving up (each name has 64 random bits).
+_TEMP_ATTEMPTS = 100
 
-    ``mkstemp`` creates 0o600 files; results are meant to be read by other tools and users.
+
+def _create_temporary(path: Path) -> Path:
+    """Create an empty, unique ``.<name>.<random>.tmp`` beside ``path``; return its path.
+
+    ``os.open(..., O_CREAT | O_EXCL, 0o666)`` lets the kernel apply the process umask, so the
+    file gets the mode of a file created the ordinary way (0o666 minus the umask: results are
+    meant to be read by other tools and users; ``mkstemp`` would give 0o600) without reading the
+    umask, whose only reader, ``os.umask``, *sets* it for the whole process (a race with other
+    threads creating files). ``O_EXCL`` and a random name make it unique, as ``mkstemp`` does.
     """
-    umask = os.umask(0o022)
-    os.umask(umask)
-    return 0o666 & ~umask
+    for _ in range(_TEMP_ATTEMPTS):
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return tmp
+    raise FileExistsError(errno.EEXIST, "no unused temporary file name", str(path.parent))
+
+
+#: What ``fsync`` of a folder raises on file systems that cannot sync folders.
+_DIR_FSYNC_UNSUPPORTED = frozenset({errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP})
+
+
+def fsync_dir(path: Path) -> None:
+    """Flush the folder ``path`` itself (its entries: a rename into it) to stable storage.
+
+    File systems that cannot sync a folder say so with ``EINVAL`` or ``ENOTSUP``/``EOPNOTSUPP``
+    (some network and FUSE file systems): there the rename is as durable as the file system
+    makes it, and refusing to write results at all would help no one, so these are ignored, as
+    is a folder we may write into but not read (it cannot be opened to be synced). Any other
+    error (``EIO``: the data may be lost) is raised.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | os.O_CLOEXEC)
+    except PermissionError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in _DIR_FSYNC_UNSUPPORTED:
+            raise
+    finally:
+        os.close(fd)
 
 
 @contextmanager
 def atomic_output(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success fsync it, give it the usual file mode
-    and rename it to ``path``. On any exception the temporary file is removed and ``path`` is
-    left as it was. Every writer of the results folder goes through this one primitive."""
+    """Yield a temporary path beside ``path``; on success fsync it, rename it to ``path`` and
+    fsync the folder (so that the rename survives a crash). On any exception the temporary file
+    is removed and ``path`` is left as it was. Every writer of the results folder goes through
+    this one primitive.
+
+    The file gets the mode of a file created the ordinary way (0o666 minus the umask); the
+    process umask is never touched (thread-safe).
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
+    tmp = _create_temporary(path)
     try:
         yield tmp
-        os.chmod(tmp, _file_mode())
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
+        fd = os.open(tmp, os.O_RDWR | os.O_CLOEXEC)  # the writer's data, before the rename
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    fsync_dir(path.parent)
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

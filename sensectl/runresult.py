@@ -41,6 +41,7 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "nees",
     "coherency_rms",
     "coherency_max",
+    "coherency_theta_max",
     "min_speed_ratio",
     "iterations",
     "wall_s",

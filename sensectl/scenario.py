@@ -19,6 +19,7 @@ sensectl.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -27,7 +28,7 @@ import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal, Self, cast, get_origin
+from typing import Annotated, Any, Literal, Self, TypeVar, cast, get_origin
 
 from pydantic import (
     AllowInfNan,
@@ -76,6 +77,7 @@ MARKER_MIN_DISTANCE = 1e-9
 PERIOD_MULTIPLE_RTOL = 1e-9
 
 _DEFAULTS = RunConfig()
+_C = TypeVar("_C")
 
 # --------------------------------------------------------------------------------------------
 # Problems: one (location, message) pair per problem, formatted as "dotted.path[i]: message".
@@ -386,7 +388,7 @@ class PathSection(BaseModel):
         description="Diagonal of the energy weight M on (omega_R, omega_L) [m^2/rad^2] (> 0). "
                     "Not stated; M = r^2 I assumed (energy in rim speeds).")
     initial: Literal["straight", "random"] = Field(
-        default="straight",
+        default=_DEFAULTS.path.initial,
         description="Initial guess of the optimising planners: 'straight' (along q_hat(t0)'s "
                     "heading, scaled to the budget) or 'random' (the seed's random path).")
     random_turn_std: PositiveReal = Field(
@@ -462,7 +464,7 @@ class PlannerSection(BaseModel):
         default=_DEFAULTS.planner.og_models_actuation_noise,
         description="Whether OG's EKF uses V (true) or V = 0 (false, as in the paper).")
     prediction: Literal["propagated", "sum"] = Field(
-        default="propagated",
+        default=_DEFAULTS.planner.prediction,
         description="CRE's predicted information: 'propagated' (eq. 7 from the filter's P^-1, "
                     "the default) or 'sum' (Problem 2's literal memory + future sum).")
 
@@ -499,6 +501,26 @@ _SECTIONS: dict[str, type[BaseModel]] = {
     "planner": PlannerSection,
     "simulation": SimulationSection,
 }
+#: Scenario sections copied field by field onto the RunConfig dataclass of the same name.
+CONFIG_SECTIONS: dict[str, type[Any]] = {
+    "robot": RobotConfig,
+    "initial": InitialConfig,
+    "path": PathConfig,
+    "planner": PlannerConfig,
+    "simulation": SimulationConfig,
+}
+
+
+def _copy_section(section: BaseModel, config_type: type[_C]) -> _C:
+    """The config dataclass with every field taken from the validated section of the same
+    name (lists become tuples: the configs are frozen and hashable)."""
+    values = {
+        name: tuple(v) if isinstance(v := getattr(section, name), list) else v
+        for name in (f.name for f in dataclasses.fields(cast(Any, config_type)))
+    }
+    return config_type(**values)
+
+
 #: Top-level fields a sweep may not vary: they name the run, its seeds and planners, or the grid.
 _UNSWEEPABLE = ("name", "seed", "seeds", "planners", "sweep")
 
@@ -664,33 +686,20 @@ class Scenario(BaseModel):
     def to_config(self) -> RunConfig:
         """The base run's frozen configuration (the ``[sweep]`` grid is not applied).
 
+        The sections ``[robot] [initial] [path] [planner] [simulation]`` map field by field onto
+        the dataclasses of the same names in :mod:`sensectl.config` (a conformance test keeps
+        the two in step); ``[markers]`` and ``[actuation]`` make the sensing configuration:
         R = markers.scale * diag(markers.noise), V = actuation.scale * diag(actuation.noise).
         """
-        m, a, i, p, q = self.markers, self.actuation, self.initial, self.path, self.planner
+        m, a = self.markers, self.actuation
         return RunConfig(
             seed=self.seed,
-            robot=RobotConfig(wheel_radius=self.robot.wheel_radius,
-                              wheel_base=self.robot.wheel_base, speed=self.robot.speed),
             sensing=SensingConfig(
                 markers=tuple((x, y) for x, y in m.positions),
                 measurement_noise=tuple(m.scale * n for n in m.noise),
                 actuation_noise=(a.scale * a.noise[0], a.scale * a.noise[1])),
-            initial=InitialConfig(state=i.state, estimate=i.estimate, covariance=i.covariance),
-            path=PathConfig(control_points=p.control_points, degree=p.degree, energy=p.energy,
-                            energy_weight=p.energy_weight, initial=p.initial,
-                            random_turn_std=p.random_turn_std,
-                            random_turn_max=p.random_turn_max),
-            planner=PlannerConfig(
-                schatten_mu=q.schatten_mu, period=q.period, horizon_steps=q.horizon_steps,
-                quadrature_nodes=q.quadrature_nodes, gain_coherency=q.gain_coherency,
-                gain_regularity=q.gain_regularity, gain_energy=q.gain_energy,
-                gain_information=q.gain_information, step_cap=q.step_cap,
-                delta_min=q.delta_min, delta_max=q.delta_max,
-                preplan_iterations=q.preplan_iterations,
-                og_models_actuation_noise=q.og_models_actuation_noise,
-                prediction=q.prediction),
-            simulation=SimulationConfig(dt=self.simulation.dt,
-                                        time_cap=self.simulation.time_cap),
+            **{name: _copy_section(getattr(self, name), config_type)
+               for name, config_type in CONFIG_SECTIONS.items()},
         )
 
     def grid_points(self) -> list[tuple[str, dict[str, Any], Scenario]]:

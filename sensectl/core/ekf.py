@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from sensectl.core import markers as mk
 from sensectl.core import unicycle as uni
+from sensectl.core.angles import wrap
 
 FloatArray = NDArray[np.float64]
 
@@ -107,7 +108,7 @@ def update(
     H = mk.jacobian_H(belief.mean, markers)
     new, K = correct(belief, z - mk.measure(belief.mean, markers), H, R)
     mean = new.mean.copy()
-    mean[2] = float(uni.wrap_angle(mean[2]))
+    mean[2] = float(wrap(mean[2]))
     return Belief(mean, new.cov), H, K
 
 

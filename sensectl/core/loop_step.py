@@ -24,10 +24,11 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sensectl.core._jit import jit
+from sensectl.core.angles import wrap
 from sensectl.core.bspline import basis_derivatives
 from sensectl.core.unicycle import _arc
 
@@ -39,10 +40,7 @@ OK, SINGULAR_PATH, NOT_POSITIVE_DEFINITE, NOT_FINITE = 0, 1, 2, 3
 #: |gamma'(s)| at or below this is a singular path (the heading is undefined).
 SPEED_FLOOR = 1e-9
 
-_jit = nb.njit(cache=True, error_model="numpy", fastmath={"contract"})
-
-
-@_jit
+@jit
 def _path_derivatives(
     ctrl: FloatArray, knots: FloatArray, degree: int, s: float
 ) -> tuple[float, float, float, float]:
@@ -58,13 +56,7 @@ def _path_derivatives(
     return dx, dy, ddx, ddy
 
 
-@_jit
-def _wrap(a: float) -> float:
-    """Wrap to (-pi, pi] (as ``unicycle.wrap_angle``)."""
-    return math.pi - ((math.pi - a) % (2.0 * math.pi))
-
-
-@_jit
+@jit
 def _mm(A: FloatArray, B: FloatArray) -> FloatArray:
     """A B for small matrices, by loops (no BLAS call: cheaper for 3 x 3 and quicker to compile)."""
     n, k, m = A.shape[0], A.shape[1], B.shape[1]
@@ -78,7 +70,7 @@ def _mm(A: FloatArray, B: FloatArray) -> FloatArray:
     return C
 
 
-@_jit
+@jit
 def _mv(A: FloatArray, x: FloatArray) -> FloatArray:
     """A x for a small matrix, by loops."""
     y = np.zeros(A.shape[0])
@@ -90,7 +82,7 @@ def _mv(A: FloatArray, x: FloatArray) -> FloatArray:
     return y
 
 
-@_jit
+@jit
 def _sym(A: FloatArray) -> FloatArray:
     """(A + A^T) / 2 in place; returns A."""
     for i in range(A.shape[0]):
@@ -101,7 +93,7 @@ def _sym(A: FloatArray) -> FloatArray:
     return A
 
 
-@_jit
+@jit
 def _process_noise(theta: float, T: FloatArray, V: FloatArray, h: float) -> FloatArray:
     """Q = B V B^T h with B = G(theta) T (3, 2), shape (3, 3)."""
     c, sn = math.cos(theta), math.sin(theta)
@@ -117,7 +109,7 @@ def _process_noise(theta: float, T: FloatArray, V: FloatArray, h: float) -> Floa
     return Q
 
 
-@_jit
+@jit
 def _predict(P: FloatArray, F: FloatArray, Q: FloatArray) -> FloatArray:
     """F P F^T + Q, symmetrised, shape (3, 3)."""
     Pn = _mm(_mm(F, P), F.T)
@@ -127,7 +119,7 @@ def _predict(P: FloatArray, F: FloatArray, Q: FloatArray) -> FloatArray:
     return _sym(Pn)
 
 
-@_jit
+@jit
 def _gain(P: FloatArray, H: FloatArray, R_step: FloatArray) -> tuple[bool, FloatArray]:
     """K = P H^T S^{-1}, S = H P H^T + R_step (m, m), by a Cholesky solve; (ok, K (3, m))."""
     m = H.shape[0]
@@ -169,7 +161,7 @@ def _gain(P: FloatArray, H: FloatArray, R_step: FloatArray) -> tuple[bool, Float
     return True, K
 
 
-@_jit
+@jit
 def _joseph(P: FloatArray, H: FloatArray, R_step: FloatArray, K: FloatArray) -> FloatArray:
     """(I - K H) P (I - K H)^T + K R K^T, symmetrised, shape (3, 3)."""
     IKH = _mm(K, H)
@@ -184,7 +176,7 @@ def _joseph(P: FloatArray, H: FloatArray, R_step: FloatArray, K: FloatArray) -> 
     return _sym(Pn)
 
 
-@_jit
+@jit
 def finite(a: FloatArray) -> bool:
     """All entries of a contiguous array finite."""
     for x in a.ravel():
@@ -193,7 +185,7 @@ def finite(a: FloatArray) -> bool:
     return True
 
 
-@_jit
+@jit
 def step(
     ctrl: FloatArray,
     knots: FloatArray,
@@ -270,7 +262,7 @@ def step(
     q_next, _ = _arc(
         q_true, T[0, 0] * uw[0] + T[0, 1] * uw[1], T[1, 0] * uw[0] + T[1, 1] * uw[1], h
     )
-    q_next[2] = _wrap(q_next[2])
+    q_next[2] = wrap(q_next[2])
     # prediction on the filter's arc
     Q_true = _process_noise(mean[2], T, V, h)
     Q_filter = _process_noise(mean[2], T, V_filter, h)
@@ -296,7 +288,7 @@ def step(
     mean_next = np.empty(3)
     for i in range(3):
         mean_next[i] = mean_pred[i] + correction[i]
-    mean_next[2] = _wrap(mean_next[2])
+    mean_next[2] = wrap(mean_next[2])
     P_next = _joseph(P_pred, H, R_step, K)
     P_cons_next = _joseph(P_cons_pred, H, R_step, K_cons)
     P_act_next = _joseph(P_act_pred, H, R_step, K)

@@ -105,8 +105,3 @@ def flat_inputs(gd: FloatArray, gdd: FloatArray, speed: float, T: FloatArray) ->
     kappa = curvature(gd, gdd)
     vw = np.stack([np.full_like(kappa, speed), speed * kappa], axis=-1)
     return np.asarray(np.linalg.solve(T, vw[..., None])[..., 0])
-
-
-def wrap_angle(a: FloatArray | float) -> FloatArray:
-    """Wrap to (-pi, pi]."""
-    return np.asarray(np.pi - np.mod(np.pi - np.asarray(a), 2.0 * np.pi))

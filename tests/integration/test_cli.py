@@ -118,15 +118,16 @@ def test_missing_or_broken_scenario_file(command: str, empty_cwd: Path, tmp_path
 
 
 @pytest.mark.parametrize(("args", "fragment"), [
-    (["sweep", QUICK, "--jobs", "0"], "--jobs"),
+    (["sweep", QUICK, "--jobs", "0"], "--jobs: at least one worker is needed (got 0)"),
     (["sweep", QUICK, "--seeds", "0"], "--seeds: at least one seed"),
     (["sweep", QUICK, "--seeds", "-3"], "--seeds"),
     (["sweep", QUICK, "--scheduler", "tcp://127.0.0.1:1"], "--scheduler needs --executor dask"),
     (["sweep", QUICK, "--executor", "threads"], "--executor"),
     (["run", QUICK, "--planner", "cre", "--planner", "nope"], "unknown planner 'nope'"),
     (["run", QUICK, "--seed", "-1"], "--seed:"),
-    (["run", QUICK, "--out", QUICK], "not a folder"),
-    (["sweep", QUICK, "--out", QUICK / "sub"], "not a folder"),
+    (["run", QUICK, "--out", QUICK], f"--out: {QUICK} exists and is not a folder"),
+    (["sweep", QUICK, "--out", QUICK / "sub"],
+     f"--out: cannot create {QUICK / 'sub'}: {QUICK} is not a folder"),
 ], ids=["jobs-0", "seeds-0", "seeds-negative", "scheduler-without-dask", "executor-unknown",
         "planner-unknown", "seed-negative", "out-is-a-file", "out-below-a-file"])
 def test_bad_options_exit_2_before_anything_is_written(

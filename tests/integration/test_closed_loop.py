@@ -18,6 +18,7 @@ from sensectl.scenario import load_scenario
 ROOT = Path(__file__).resolve().parents[2]
 RTOL_BUDGET = 0.005  # issue: every planner spends the budget within 0.5 %
 COHERENCY_MAX = 0.25  # [m] the spline at s_t stays near the estimate after the first second
+COHERENCY_THETA_MAX = 0.5  # [rad] ... and its heading near the estimated heading
 
 
 @pytest.fixture(scope="module")
@@ -148,3 +149,55 @@ def test_warm_up_runs_every_planner(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(simulate, "run", run)
     simulate.warm_up()
     assert sorted(seen) == sorted(PLANNER_NAMES)
+
+
+def test_coherency_theta_max_is_the_heading_error_over_the_scored_rows(
+    runs: dict[str, simulate.RunResult], quick: RunConfig
+) -> None:
+    """``coherency_theta_max`` = max |q_gamma,theta - theta_hat| over the rows that score the
+    coherency task (after the first second, while re-planning), like ``coherency_max``."""
+    budget = quick.path.energy
+    for r in runs.values():
+        ts = r.timeseries
+        scored = (ts["t"] > simulate.COHERENCY_SCORED_AFTER) & (
+            ts["energy"] < (1.0 - simulate.FINAL_PLAN_FRACTION) * budget
+        )
+        assert scored.any()
+        heading = np.abs(ts["coherency_theta"][scored])
+        assert r.summary["coherency_theta_max"] == float(heading.max())
+        assert r.summary["coherency_max"] == float(ts["coherency_pos"][scored].max())
+        assert 0.0 < r.summary["coherency_theta_max"] < COHERENCY_THETA_MAX
+
+
+def test_a_programming_error_is_not_called_diverged(
+    quick: RunConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Only numerical trouble is ``diverged``: any other exception propagates from the run, and
+    the sweep's worker writes it as ``failed`` with the exception's type and message."""
+    from sensectl import planners
+    from sensectl.sweep import plan_tasks, run_task
+
+    def broken(self, problem, ctrl, s_t, info):  # type: ignore[no-untyped-def]
+        raise ValueError("a bug in a planner")
+
+    monkeypatch.setattr(planners.CREPlanner, "objective", broken)
+    with pytest.raises(ValueError, match="a bug in a planner"):
+        simulate.run(quick, "cre", 0)
+    task = next(t for t in plan_tasks(load_scenario(ROOT / "scenarios" / "quick.toml"), ["cre"],
+                                      [0]))
+    row = run_task(task)
+    assert isinstance(row, dict)
+    assert row["status"] == "failed"
+    assert row["reason"] == "ValueError: a bug in a planner"
+
+
+def test_a_singular_matrix_is_diverged(quick: RunConfig, monkeypatch: pytest.MonkeyPatch) -> None:
+    from sensectl.core import ekf
+
+    def singular(P: np.ndarray) -> np.ndarray:
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(ekf, "information", singular)
+    r = simulate.run(quick, "cre", 0)
+    assert r.summary["status"] == "diverged"
+    assert r.summary["reason"] == "LinAlgError: Singular matrix"

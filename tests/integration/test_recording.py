@@ -141,7 +141,7 @@ def synthetic_result(
     plan["pred_lambda_min"] = 1.5 * info[step_of, 0]
     plan["pred_lambda_max"] = 1.5 * info[step_of, -1]
     plan["cost"] = -np.log(plan["pred_lambda_min"])
-    if planner == "random":  # no prediction, no cost (design.md)
+    if planner == "random":  # no prediction, no cost (docs/method.md, "Results contract")
         for key in ("pred_lambda_min", "pred_lambda_max", "cost"):
             plan[key] = np.full(rows, np.nan)
     plan["energy_left"] = 15.0 - energy[step_of]

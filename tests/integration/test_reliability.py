@@ -1,13 +1,15 @@
 """Reliability of sweeps: worker crashes, Ctrl-C, SIGKILL of the parent, the folder lock.
 
-Crashes are injected with the test hook ``SENSECTL_TEST_CRASH`` (see ``sensectl.sweep``): the
-worker wrapper ``os._exit(1)``s for the named task, which breaks the process pool exactly like
-an OOM kill. Interruptions run the real CLI in a subprocess (its own session, so SIGINT reaches
-the parent and its workers like a terminal's Ctrl-C) and signal it once the first run is done.
+Crashes are injected by a test worker (``crash_worker.CrashingWorker``) that the CLI's sweep is
+given instead of the production one: it ``os._exit(1)``s for the named tasks, which breaks the
+process pool exactly like an OOM kill; the rest of the command is the real one. Interruptions
+run the real CLI in a subprocess (its own session, so SIGINT reaches the parent and its workers
+like a terminal's Ctrl-C) and signal it once the first run is done.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -15,6 +17,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +26,12 @@ import psutil
 import pytest
 import tomli_w
 from cli_helpers import QUICK, SEEDS, comparable, invoke, mtimes, reference_dir
+from crash_worker import CrashingWorker, crash_requested
 
+import sensectl.sweep
 from sensectl import results
-from sensectl.sweep import CRASH_ENV, FolderLock
+from sensectl.config import RunConfig
+from sensectl.sweep import FolderLock, Task, run_sweep
 
 #: Generous bound [s] on waiting for a subprocess event on a loaded 2-core machine.
 PATIENCE = 120.0
@@ -69,17 +75,43 @@ def without_cre(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 @pytest.fixture
-def no_crash_hook(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv(CRASH_ENV, raising=False)
+def crash(monkeypatch: pytest.MonkeyPatch) -> Callable[[str], None]:
+    """``crash(spec)``: the CLI's sweeps (in this process) run ``CrashingWorker(spec)``.
+
+    The CLI looks ``run_sweep`` up in ``sensectl.sweep`` when it runs; only the worker it is
+    given changes, everything else is the real command.
+    """
+
+    def inject(spec: str) -> None:
+        crashing = functools.partial(run_sweep, worker=CrashingWorker(spec))
+        monkeypatch.setattr(sensectl.sweep, "run_sweep", crashing)
+
+    return inject
 
 
 # --- worker crashes ---------------------------------------------------------------------------
 
 
-def test_worker_crash_is_retried_then_failed_and_others_finish(
-    reference: pd.DataFrame, two_planners: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize(("spec", "planner", "seed", "attempt", "expected"), [
+    ("og:1", "og", 1, 0, True),
+    ("og:1", "og", 1, 1, True),  # every attempt
+    ("og:1", "og", 0, 0, False),
+    ("og:1", "random", 1, 0, False),
+    ("og:0:first,random:1:first", "random", 1, 0, True),
+    ("og:0:first,random:1:first", "random", 1, 1, False),  # the retry runs
+    ("", "og", 1, 0, False),
+])
+def test_crash_spec_names_tasks_and_attempts(
+    spec: str, planner: str, seed: int, attempt: int, expected: bool
 ) -> None:
-    monkeypatch.setenv(CRASH_ENV, "og:1")
+    task = Task(planner=planner, seed=seed, config=RunConfig(), attempt=attempt)
+    assert crash_requested(spec, task) is expected
+
+
+def test_worker_crash_is_retried_then_failed_and_others_finish(
+    reference: pd.DataFrame, two_planners: Path, tmp_path: Path, crash: Callable[[str], None]
+) -> None:
+    crash("og:1")
     out = tmp_path / "crash"
     result = invoke(*sweep_args(out, scenario=two_planners))
 
@@ -87,6 +119,7 @@ def test_worker_crash_is_retried_then_failed_and_others_finish(
     assert "1 of 4 runs not ok (1 failed)" in result.stderr
     assert "og/seed-1: failed: worker process died" in result.stderr
     assert "rebuilding the pool" in result.stderr
+    assert "og/seed-1 killed its worker process on each of 2 attempts" in result.stderr
     assert "Traceback" not in result.output
     got = summary(out)
     crashed = (got.planner == "og") & (got.seed == 1)
@@ -108,9 +141,9 @@ def test_worker_crash_is_retried_then_failed_and_others_finish(
 
 
 def test_worker_crash_on_first_attempt_only_is_retried_successfully(
-    reference: pd.DataFrame, two_planners: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    reference: pd.DataFrame, two_planners: Path, tmp_path: Path, crash: Callable[[str], None]
 ) -> None:
-    monkeypatch.setenv(CRASH_ENV, "og:0:first,random:1:first")
+    crash("og:0:first,random:1:first")
     out = tmp_path / "crash-once"
     result = invoke(*sweep_args(out, scenario=two_planners))
     assert result.exit_code == 0, result.output
@@ -123,11 +156,9 @@ def test_worker_crash_on_first_attempt_only_is_retried_successfully(
 
 def start_sweep(out: Path) -> subprocess.Popen[str]:
     """The CLI in a subprocess (its own session: a process group like a terminal job)."""
-    env = {k: v for k, v in os.environ.items() if k != CRASH_ENV}
     return subprocess.Popen(
         [sys.executable, "-m", "sensectl.cli", *sweep_args(out, jobs=1)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        start_new_session=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
 
 
@@ -168,7 +199,7 @@ def resume_and_compare(out: Path, reference: pd.DataFrame) -> None:
 
 
 def test_sigkill_of_the_parent_leaves_a_resumable_folder(
-    reference: pd.DataFrame, tmp_path: Path, no_crash_hook: None
+    reference: pd.DataFrame, tmp_path: Path
 ) -> None:
     out = tmp_path / "killed"
     process = start_sweep(out)
@@ -187,9 +218,7 @@ def test_sigkill_of_the_parent_leaves_a_resumable_folder(
     assert_intact(out)
 
 
-def test_ctrl_c_stops_cleanly_and_resumes(
-    reference: pd.DataFrame, tmp_path: Path, no_crash_hook: None
-) -> None:
+def test_ctrl_c_stops_cleanly_and_resumes(reference: pd.DataFrame, tmp_path: Path) -> None:
     out = tmp_path / "interrupted"
     process = start_sweep(out)
     workers = first_run_done(process, out)
@@ -255,10 +284,10 @@ def test_lock_names_the_holding_sensectl_process(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_dask_worker_crash_is_retried_then_failed(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, crash: Callable[[str], None]
 ) -> None:
     pytest.importorskip("distributed")
-    monkeypatch.setenv(CRASH_ENV, "og:1")
+    crash("og:1")
     out = tmp_path / "dask-crash"
     result = invoke(*sweep_args(out), "--executor", "dask")
     assert result.exit_code == 1, result.output

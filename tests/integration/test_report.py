@@ -278,11 +278,11 @@ def test_report_of_a_real_quick_sweep(tmp_path: Path) -> None:
     undefined (None in JSON) and nothing crashes.
     """
     from sensectl.scenario import load_scenario
-    from sensectl.sweep import SweepOptions, run_sweep
+    from sensectl.sweep import SweepRequest, run_sweep
 
     quick = Path(__file__).resolve().parents[2] / "scenarios" / "quick.toml"
     outcome = run_sweep(load_scenario(quick),
-                        SweepOptions(out=tmp_path / "quick", seeds=(0,), jobs=2, record=False))
+                        SweepRequest(out=tmp_path / "quick", seeds=(0,), jobs=2, record=False))
     out = build_report(outcome.root, "json")
     report = outcome.root / "report"
     assert {p.name for p in (report / "figures").glob("*.png")} == {

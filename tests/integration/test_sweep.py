@@ -24,7 +24,17 @@ from sensectl import results
 from sensectl.config import RunConfig
 from sensectl.runresult import SUMMARY_COLUMNS, RunResult
 from sensectl.scenario import load_scenario
-from sensectl.sweep import Task, execute
+from sensectl.sweep import (
+    FolderLock,
+    FolderLockedError,
+    FolderMismatchError,
+    OutputFolderError,
+    SweepError,
+    SweepRequest,
+    Task,
+    execute,
+    run_sweep,
+)
 
 
 def sweep(out: Path, *extra: str, scenario: Path = QUICK) -> Any:
@@ -194,6 +204,34 @@ def test_grid_sweep_layout_columns_and_run_refusal(tmp_path: Path) -> None:
     refused = invoke("run", str(grid), "--no-record", "--out", str(out))
     assert refused.exit_code == 2
     assert "grid is ignored" in refused.stderr and "--force" in refused.stderr
+    assert f"--out: {out} holds grid results of this scenario, not flat ones" in refused.stderr
+    assert "`sensectl run` ignores the grid, `sensectl sweep` uses it" in refused.stderr
+
+
+# --- the engine's own errors: they name the folder, never a command-line option ----------------
+
+
+def test_run_sweep_errors_name_the_folder_and_no_option(tmp_path: Path) -> None:
+    scenario = load_scenario(QUICK)
+
+    def refusal(out: Path, error: type[SweepError]) -> str:
+        with pytest.raises(error) as caught:
+            run_sweep(scenario, SweepRequest(out=out, seeds=(0,), jobs=1, record=False))
+        message = str(caught.value)
+        assert str(out) in message and "--" not in message, message
+        return message
+
+    assert "exists and is not a folder" in refusal(QUICK, OutputFolderError)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    with FolderLock(locked):
+        assert "in use by another sensectl process" in refusal(locked, FolderLockedError)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / results.MANIFEST).write_text(json.dumps({"digest": "0123456789abcdef"}))
+    assert "results of a different scenario (digest 0123456789ab" in refusal(
+        other, FolderMismatchError)
+    assert sorted(p.name for p in other.iterdir()) == [results.LOCK, results.MANIFEST]
 
 
 # --- the parent's memory stays flat -----------------------------------------------------------
@@ -283,22 +321,22 @@ def quick_config() -> RunConfig:
 def test_recordings_are_encoded_by_the_worker_and_written_by_the_parent(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from sensectl import sweep
+    from sensectl.sweep import Recorded, engine
 
     config = quick_config()
     tasks = [Task(planner=p, seed=0, config=config) for p in ("cre", "random")]
     seen: list[type] = []
-    real = sweep.record_in_worker
+    real = engine.record_in_worker
 
     def spy(worker: Any, metadata: dict[str, str], task: Task) -> Any:
         outcome = real(worker, metadata, task)
         seen.append(type(outcome))
         return outcome
 
-    monkeypatch.setattr(sweep, "record_in_worker", spy)
+    monkeypatch.setattr(engine, "record_in_worker", spy)  # where execute looks it up
     report = execute(tasks, tmp_path, InlineExecutor, record=True, metadata={"scenario": "q"})
     assert report.statuses == {"ok": 2}
-    assert seen == [sweep.Recorded, sweep.Recorded]
+    assert seen == [Recorded, Recorded]
     for task in tasks:
         run = task.run_dir(tmp_path)
         names = sorted(p.name for p in run.iterdir())

@@ -1,4 +1,5 @@
-"""Information measures: exact gradients against central differences, integration accuracy."""
+"""Information measures (eqs. 3-4, 7, 9) and the tasks of the law (eqs. 6, 13, 15-16): gradients
+against central differences, invariants, and RK4 against an adaptive integrator."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import numpy as np
 import pytest
 
 from sensectl.core import information as inf
+from sensectl.core import tasks
 from sensectl.planners import from_params, to_params
 
 RTOL_GRAD = 1e-6  # issue target for every analytic gradient vs central differences
@@ -91,8 +93,8 @@ def test_gramian_gradient_matches_central_differences(setup, s_t: float) -> None
 def test_energy_gradient_matches_central_differences(setup, s_t: float) -> None:  # type: ignore[no-untyped-def]
     knots, ctrl, T, M = setup["knots"], setup["ctrl"], setup["T"], setup["M"]
     T_inv = np.linalg.inv(T)
-    _, grad = inf.energy(ctrl, knots, 3, s_t, T_inv, M, 8)
-    fd = central_difference(lambda c: inf.energy(c, knots, 3, s_t, T_inv, M, 8)[0], ctrl)
+    _, grad = tasks.energy(ctrl, knots, 3, s_t, T_inv, M, 8)
+    fd = central_difference(lambda c: tasks.energy(c, knots, 3, s_t, T_inv, M, 8)[0], ctrl)
     assert_gradient(grad, fd)
 
 
@@ -103,7 +105,7 @@ def test_straight_line_energy_is_length_times_rim_speed_norm(setup) -> None:  # 
     ctrl = np.array([[0.0, 0.0], [1.0, 0.0]])[0] + 10.0 * bspline.greville(knots, 3)[
         :, None
     ] * np.array([1.0, 0.0])
-    E, _ = inf.energy(ctrl, knots, 3, 0.0, np.linalg.inv(T), M, 8)
+    E, _ = tasks.energy(ctrl, knots, 3, 0.0, np.linalg.inv(T), M, 8)
     assert abs(E - 10.0 * np.sqrt(2.0)) < 1e-9  # rim speeds (1, 1) m/s with M = r^2 I
 
 
@@ -111,18 +113,18 @@ def test_regularity_potential_and_gradient(setup) -> None:  # type: ignore[no-un
     knots = setup["knots"]
     # a path that slows down (|gamma'| below delta_max) near its end
     ctrl = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.5], [2.6, 0.7], [2.8, 0.75], [2.85, 0.76]])
-    U, grad = inf.regularity(ctrl, knots, 3, 0.1, 0.5, 2.0, 8)
+    U, grad = tasks.regularity(ctrl, knots, 3, 0.1, 0.5, 2.0, 8)
     assert U > 0
-    fd = central_difference(lambda c: inf.regularity(c, knots, 3, 0.1, 0.5, 2.0, 8)[0], ctrl)
+    fd = central_difference(lambda c: tasks.regularity(c, knots, 3, 0.1, 0.5, 2.0, 8)[0], ctrl)
     assert_gradient(grad, fd)
     # far from the singularity the potential and its slope vanish
-    U_far, grad_far = inf.regularity(10 * ctrl, knots, 3, 0.1, 0.05, 0.1, 8)
+    U_far, grad_far = tasks.regularity(10 * ctrl, knots, 3, 0.1, 0.05, 0.1, 8)
     assert U_far == 0.0 and not grad_far.any()
 
 
 def test_regularity_density_shape() -> None:
     delta = np.array([0.5 + 1e-9, 1.0, 1.999, 2.0, 3.0])
-    U, dU = inf.regularity_density(delta, 0.5, 2.0)
+    U, dU = tasks.regularity_density(delta, 0.5, 2.0)
     assert U[0] > 1e5 and U[-1] == 0 and U[-2] == 0
     assert np.all(np.diff(U) <= 0) and np.all(dU <= 0)
     assert abs(U[2]) < 1e-8  # vanishing with vanishing slope at delta_max
@@ -131,8 +133,8 @@ def test_regularity_density_shape() -> None:
 @pytest.mark.parametrize("s_t", S_T)
 def test_coherency_jacobian_matches_central_differences(setup, s_t: float) -> None:  # type: ignore[no-untyped-def]
     knots, ctrl = setup["knots"], setup["ctrl"]
-    _, J = inf.coherency(ctrl, knots, 3, s_t)
-    fd = central_difference(lambda c: inf.coherency(c, knots, 3, s_t)[0], ctrl)
+    _, J = tasks.coherency(ctrl, knots, 3, s_t)
+    fd = central_difference(lambda c: tasks.coherency(c, knots, 3, s_t)[0], ctrl)
     for row in range(3):
         assert_gradient(J[row], fd[:, row])
 

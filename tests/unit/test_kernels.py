@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from sensectl.config import RunConfig
-from sensectl.core import bspline, information, kernels, tasks, unicycle
+from sensectl.core import bspline, information, kernels, tasks
+from sensectl.core.angles import wrap
 from sensectl.initial_paths import straight_path
 from sensectl.planners import (
     LawStep,
@@ -69,6 +70,22 @@ def information_matrix(seed: int) -> Array:
     return np.asarray(A @ A.T + 6.0 * np.eye(3))
 
 
+def cre(
+    problem: PlanningProblem, ctrl: Array, s_t: float, start: Array, add: Array
+) -> tuple[float, Array, Array]:
+    """The compiled CRE cost, gradient and matrix of ``problem`` (N_STEPS, MU)."""
+    spec = problem.information._replace(n_steps=N_STEPS, mu=MU)
+    return kernels.cre_cost_grad(np.ascontiguousarray(ctrl), problem.spline, s_t, start, add, spec)
+
+
+def og(
+    problem: PlanningProblem, ctrl: Array, s_t: float, info: Array
+) -> tuple[float, Array, Array]:
+    """The compiled OG cost, gradient and matrix of ``problem`` (N_STEPS, MU)."""
+    spec = problem.information._replace(n_steps=N_STEPS, mu=MU)
+    return kernels.og_cost_grad(np.ascontiguousarray(ctrl), problem.spline, s_t, info, spec)
+
+
 def model_of(problem: PlanningProblem) -> information.PathModel:
     return information.PathModel(problem.markers, problem.R_inv, problem.W, problem.speed)
 
@@ -110,10 +127,7 @@ def test_cre_matches_reference(
     info = information_matrix(seed)
     zero = np.zeros((3, 3))
     start, add = (info, zero) if prediction == "propagated" else (zero, info)
-    value, grad, matrix = kernels.cre_cost_grad(
-        ctrl, problem.knots, problem.degree, s_t, start, add, problem.markers, problem.R_inv,
-        problem.W, problem.speed, N_STEPS, MU,
-    )
+    value, grad, matrix = cre(problem, ctrl, s_t, start, add)
     Y, dY = information.cre_information(
         ctrl, problem.knots, problem.degree, s_t, start, model_of(problem), N_STEPS
     )
@@ -128,10 +142,7 @@ def test_cre_matches_reference(
 def test_og_matches_reference(problem: PlanningProblem, seed: int, s_t: float) -> None:
     ctrl = table1_path(problem, seed)
     info = information_matrix(seed)
-    value, grad, matrix = kernels.og_cost_grad(
-        ctrl, problem.knots, problem.degree, s_t, info, problem.markers, problem.R_inv,
-        problem.speed, N_STEPS, MU,
-    )
+    value, grad, matrix = og(problem, ctrl, s_t, info)
     G, dG = information.observability_gramian(
         ctrl, problem.knots, problem.degree, s_t, model_of(problem), N_STEPS
     )
@@ -148,15 +159,9 @@ def test_cre_gradient_matches_central_differences(problem: PlanningProblem, s_t:
     zero = np.zeros((3, 3))
 
     def cost(c: Array) -> float:
-        return float(kernels.cre_cost_grad(
-            c, problem.knots, problem.degree, s_t, info, zero, problem.markers, problem.R_inv,
-            problem.W, problem.speed, N_STEPS, MU,
-        )[0])
+        return float(cre(problem, c, s_t, info, zero)[0])
 
-    grad = kernels.cre_cost_grad(
-        ctrl, problem.knots, problem.degree, s_t, info, zero, problem.markers, problem.R_inv,
-        problem.W, problem.speed, N_STEPS, MU,
-    )[1]
+    grad = cre(problem, ctrl, s_t, info, zero)[1]
     assert_rel(grad, central_difference(cost, ctrl), RTOL_FD)
 
 
@@ -166,10 +171,7 @@ def test_og_gradient_matches_central_differences(problem: PlanningProblem, s_t: 
     info = information_matrix(3)
 
     def run(c: Array) -> tuple[float, Array, Array]:
-        return kernels.og_cost_grad(
-            c, problem.knots, problem.degree, s_t, info, problem.markers, problem.R_inv,
-            problem.speed, N_STEPS, MU,
-        )
+        return og(problem, c, s_t, info)
 
     fd = central_difference(lambda c: run(c)[0], ctrl, FD_STEP_OG)
     assert_rel(run(ctrl)[1], fd, RTOL_FD)
@@ -179,14 +181,12 @@ def general_problem(problem: PlanningProblem, n_ctrl: int, degree: int) -> Plann
     """Everything the Table I model leaves at special values made generic: another degree
     (the kernels compile the cubic case separately), three markers with a full R, a V with
     off-diagonal terms (so W12 != 0), a non-diagonal M, and v != 1."""
-    knots = bspline.clamped_uniform_knots(n_ctrl, degree)
-    R = np.array([[0.9, 0.2, 0.1], [0.2, 0.7, 0.0], [0.1, 0.0, 1.1]])
-    V = np.array([[0.9, 0.3], [0.3, 0.5]])
-    return replace(
-        problem, knots=knots, degree=degree, n_ctrl=n_ctrl,
-        markers=np.array([[0.0, 1.0], [0.0, -1.0], [-4.0, 2.5]]), R=R, R_inv=np.linalg.inv(R),
-        V=V, W=problem.T @ V @ problem.T.T, M=np.array([[0.01, 0.004], [0.004, 0.02]]),
-        speed=0.8, nodes_per_span=max(4, -(-200 // (n_ctrl - degree))),
+    return PlanningProblem.assemble(
+        n_ctrl=n_ctrl, degree=degree, markers=np.array([[0.0, 1.0], [0.0, -1.0], [-4.0, 2.5]]),
+        R=np.array([[0.9, 0.2, 0.1], [0.2, 0.7, 0.0], [0.1, 0.0, 1.1]]),
+        V=np.array([[0.9, 0.3], [0.3, 0.5]]), T=problem.T,
+        M=np.array([[0.01, 0.004], [0.004, 0.02]]), speed=0.8, energy_budget=15.46,
+        cfg=problem.cfg,
     )
 
 
@@ -209,37 +209,32 @@ def test_kernels_match_reference_on_a_general_model(
     ctrl = general_path(prob, n_ctrl, 10.9)
     info = information_matrix(n_ctrl)
     s_t = 0.37
-    args = (prob.markers, prob.R_inv)
     for start, add in ((info, np.zeros((3, 3))), (np.zeros((3, 3)), info)):
-        value, grad, matrix = kernels.cre_cost_grad(
-            ctrl, prob.knots, degree, s_t, start, add, *args, prob.W, prob.speed, N_STEPS, MU
-        )
+        value, grad, matrix = cre(prob, ctrl, s_t, start, add)
         Y, dY = information.cre_information(ctrl, prob.knots, degree, s_t, start, model, N_STEPS)
         ref_value, ref_grad = information.schatten_gradient(Y + add, dY, MU)
         assert value == pytest.approx(ref_value, rel=RTOL_REF)
         assert_rel(grad, ref_grad)
         assert_rel(matrix, Y + add)
-    value, grad, matrix = kernels.og_cost_grad(
-        ctrl, prob.knots, degree, s_t, info, *args, prob.speed, N_STEPS, MU
-    )
+    value, grad, matrix = og(prob, ctrl, s_t, info)
     G, dG = information.observability_gramian(ctrl, prob.knots, degree, s_t, model, N_STEPS)
     ref_value, ref_grad = information.schatten_gradient(G + info, dG, MU)
     assert value == pytest.approx(ref_value, rel=RTOL_REF)
     assert_rel(grad, ref_grad)
     quad = (prob.T_inv, prob.M, prob.nodes_per_span)
     E, dE = kernels.energy(ctrl, prob.knots, degree, s_t, *quad)
-    ref_E, ref_dE = information.energy(ctrl, prob.knots, degree, s_t, *quad)
+    ref_E, ref_dE = tasks.energy(ctrl, prob.knots, degree, s_t, *quad)
     assert E == pytest.approx(ref_E, rel=RTOL_REF)
     assert_rel(dE, ref_dE)
     short = general_path(prob, n_ctrl, 1.3)
     reg = (prob.cfg.delta_min, prob.cfg.delta_max, prob.nodes_per_span)
     U, dU = kernels.regularity(short, prob.knots, degree, s_t, *reg)
-    ref_U, ref_dU = information.regularity(short, prob.knots, degree, s_t, *reg)
+    ref_U, ref_dU = tasks.regularity(short, prob.knots, degree, s_t, *reg)
     assert ref_U > 0.0
     assert U == pytest.approx(ref_U, rel=RTOL_REF)
     assert_rel(dU, ref_dU)
     q, J = kernels.coherency(ctrl, prob.knots, degree, s_t)
-    ref_q, ref_J = information.coherency(ctrl, prob.knots, degree, s_t)
+    ref_q, ref_J = tasks.coherency(ctrl, prob.knots, degree, s_t)
     assert_rel(q, ref_q)
     assert_rel(J, ref_J)
 
@@ -253,10 +248,7 @@ def test_cre_gradient_matches_central_differences_on_a_general_model(
     zero = np.zeros((3, 3))
 
     def run(c: Array) -> tuple[float, Array, Array]:
-        return kernels.cre_cost_grad(
-            c, prob.knots, prob.degree, 0.2, info, zero, prob.markers, prob.R_inv, prob.W,
-            prob.speed, N_STEPS, MU,
-        )
+        return cre(prob, c, 0.2, info, zero)
 
     assert_rel(run(ctrl)[1], central_difference(lambda c: run(c)[0], ctrl), RTOL_FD)
 
@@ -272,7 +264,7 @@ def test_energy_matches_reference(problem: PlanningProblem, seed: int, s_t: floa
     ctrl = table1_path(problem, seed)
     args = (problem.T_inv, problem.M, problem.nodes_per_span)
     E, dE = kernels.energy(ctrl, problem.knots, problem.degree, s_t, *args)
-    ref_E, ref_dE = information.energy(ctrl, problem.knots, problem.degree, s_t, *args)
+    ref_E, ref_dE = tasks.energy(ctrl, problem.knots, problem.degree, s_t, *args)
     assert E == pytest.approx(ref_E, rel=RTOL_REF)
     assert_rel(dE, ref_dE)
 
@@ -285,7 +277,7 @@ def test_regularity_matches_reference_while_active(
     ctrl = short_path(problem, seed)
     args = (problem.cfg.delta_min, problem.cfg.delta_max, problem.nodes_per_span)
     U, dU = kernels.regularity(ctrl, problem.knots, problem.degree, s_t, *args)
-    ref_U, ref_dU = information.regularity(ctrl, problem.knots, problem.degree, s_t, *args)
+    ref_U, ref_dU = tasks.regularity(ctrl, problem.knots, problem.degree, s_t, *args)
     assert ref_U > 0.0, "the potential must be active for this test to mean something"
     assert U == pytest.approx(ref_U, rel=RTOL_REF)
     assert_rel(dU, ref_dU)
@@ -304,7 +296,7 @@ def test_regularity_vanishes_on_the_table1_path(problem: PlanningProblem) -> Non
 def test_coherency_matches_reference(problem: PlanningProblem, seed: int, s_t: float) -> None:
     ctrl = table1_path(problem, seed)
     q, J = kernels.coherency(ctrl, problem.knots, problem.degree, s_t)
-    ref_q, ref_J = information.coherency(ctrl, problem.knots, problem.degree, s_t)
+    ref_q, ref_J = tasks.coherency(ctrl, problem.knots, problem.degree, s_t)
     assert_rel(q, ref_q)
     assert_rel(J, ref_J)
 
@@ -421,14 +413,14 @@ def reference_law_step(
     """The task law composed from information.* and tasks.prioritized_velocity (numpy)."""
     cfg = problem.cfg
     dt = cfg.period
-    q_gamma, J1 = information.coherency(ctrl, problem.knots, problem.degree, s_t)
+    q_gamma, J1 = tasks.coherency(ctrl, problem.knots, problem.degree, s_t)
     o1 = q_gamma - q_hat
-    o1[2] = float(unicycle.wrap_angle(o1[2]))
-    U, J2 = information.regularity(
+    o1[2] = float(wrap(o1[2]))
+    U, J2 = tasks.regularity(
         ctrl, problem.knots, problem.degree, s_t, cfg.delta_min, cfg.delta_max,
         problem.nodes_per_span,
     )
-    E, J3 = information.energy(
+    E, J3 = tasks.energy(
         ctrl, problem.knots, problem.degree, s_t, problem.T_inv, problem.M, problem.nodes_per_span
     )
     o3 = E - (problem.energy_budget - energy_spent)
@@ -474,7 +466,7 @@ def test_law_step_equals_reference_composition(
 ) -> None:
     prob = replace(problem, cfg=replace(problem.cfg, prediction=prediction))
     ctrl = table1_path(prob, 5, 0.3) if path == "table1" else short_path(prob, 5)
-    q_gamma = information.coherency(ctrl, prob.knots, prob.degree, s_t)[0]
+    q_gamma = tasks.coherency(ctrl, prob.knots, prob.degree, s_t)[0]
     q_hat = q_gamma + np.array([0.05, -0.03, 0.02])
     info = information_matrix(5)
     got = law_step(prob, make_planner(planner), ctrl, s_t, q_hat, info, energy_spent)

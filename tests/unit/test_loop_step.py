@@ -16,6 +16,7 @@ import pytest
 
 from sensectl.core import bspline, ekf, loop_step, unicycle
 from sensectl.core import markers as mk
+from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
 
 RTOL = 1e-10  # the same arithmetic in a different order
@@ -65,7 +66,7 @@ def reference_step(
     nu = np.linalg.cholesky(R) @ xi_z / math.sqrt(h)
     R_step = R / h
     q_next, _ = unicycle.step(q_true, u + w, h, T)
-    q_next[2] = float(unicycle.wrap_angle(q_next[2]))
+    q_next[2] = float(wrap(q_next[2]))
     Q_true = ekf.process_noise(belief.mean, T, V, h)
     belief, F, _ = ekf.predict(belief, u, h, T, V_filter)
     P_cons = ekf.covariance_predict(P_cons, F, Q_true)
@@ -104,7 +105,7 @@ def random_case(rng: np.random.Generator, n_markers: int) -> dict[str, Any]:
     g = bspline.evaluate(ctrl, KNOTS, DEGREE, np.array([s]), 0)[0]
     q_true = np.array([g[0], g[1], rng.uniform(-np.pi, np.pi)])
     mean = q_true + rng.normal(0.0, 0.3, 3)
-    mean[2] = float(unicycle.wrap_angle(mean[2]))
+    mean[2] = float(wrap(mean[2]))
     R = np.diag(rng.uniform(0.1, 2.0, n_markers))
     V = np.diag(rng.uniform(0.1, 2.0, 2))
     return {

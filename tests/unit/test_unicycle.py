@@ -4,6 +4,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from sensectl.core import bspline, unicycle
+from sensectl.core.angles import wrap
 
 RTOL_FD = 1e-6  # central differences, h = 1e-6
 ATOL_ROUNDTRIP = 2e-5  # integrated trajectory (rtol 1e-10 ODE solve) against the spline [m]
@@ -71,12 +72,12 @@ def test_flatness_round_trip() -> None:
         gd = bspline.evaluate(ctrl, knots, 3, np.array([x[3]]), 1)[0]
         expected = unicycle.flat_state(g, gd)
         np.testing.assert_allclose(x[:2], expected[:2], atol=ATOL_ROUNDTRIP)
-        assert abs(unicycle.wrap_angle(x[2] - expected[2])) < ATOL_ROUNDTRIP
+        assert abs(wrap(x[2] - expected[2])) < ATOL_ROUNDTRIP
 
 
 def test_wrap_angle_range() -> None:
     a = np.array([-7.0, -np.pi, -1.0, 0.0, np.pi, 4.0, 10.0])
-    w = unicycle.wrap_angle(a)
+    w = wrap(a)
     assert ((w > -np.pi) & (w <= np.pi)).all()
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
     np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)

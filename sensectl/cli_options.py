@@ -1,0 +1,126 @@
+"""The options of ``sensectl run`` / ``sensectl sweep``: validated once, at the edge, into the
+sweep engine's :class:`~sensectl.sweep.SweepRequest`, with every message naming the option that
+fixes it (``--seeds: ...``, ``--scheduler needs --executor dask``, ``--out: ...``).
+
+:class:`SweepOptions` is a :class:`~sensectl.sweep.SweepRequest` validated by pydantic:
+:func:`sweep_options` builds one or raises :class:`OptionsError` with one line per problem;
+:func:`folder_problems` words the engine's folder errors for the command line. The engine
+itself knows no option names (and imports no pydantic).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from pydantic import ConfigDict, ValidationError, field_validator, model_validator
+from pydantic.dataclasses import dataclass
+
+from sensectl.config import PLANNER_NAMES
+from sensectl.sweep import (
+    FolderLockedError,
+    FolderMismatchError,
+    OutputFolderError,
+    SweepError,
+    SweepRequest,
+    check_output_dir,
+)
+
+#: Option spelled on the command line for each field (error messages).
+OPTION_NAMES = {
+    "out": "--out", "seeds": "--seeds", "planners": "--planner", "executor": "--executor",
+    "jobs": "--jobs", "scheduler": "--scheduler", "record": "--record", "force": "--force",
+}
+
+
+class OptionsError(Exception):
+    """Bad options (exit code 2, nothing written): one ``--option: problem`` line each."""
+
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = problems
+        super().__init__("; ".join(problems))
+
+
+@dataclass(frozen=True, kw_only=True, config=ConfigDict(extra="forbid"))
+class SweepOptions(SweepRequest):
+    """A :class:`~sensectl.sweep.SweepRequest` validated from the command line.
+
+    ``seeds`` are the seed indices to run; ``planners`` default to the scenario's.
+    """
+
+    @field_validator("out")
+    @classmethod
+    def _out_writable(cls, value: Any) -> Any:
+        problems = check_output_dir(value)
+        if problems:
+            raise ValueError("; ".join(problems))
+        return value
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds_nonnegative(cls, value: tuple[int, ...]) -> tuple[int, ...]:
+        if not value:
+            raise ValueError("at least one seed is needed")
+        if any(k < 0 for k in value):
+            raise ValueError("seed indices are 0-based and cannot be negative")
+        if len(set(value)) != len(value):
+            raise ValueError("seed indices repeat")
+        return value
+
+    @field_validator("planners")
+    @classmethod
+    def _known_planners(cls, value: tuple[str, ...] | None) -> tuple[str, ...] | None:
+        if value is None:
+            return None
+        if not value:
+            raise ValueError("at least one planner is needed")
+        unknown = [p for p in value if p not in PLANNER_NAMES]
+        if unknown:
+            raise ValueError(
+                f"unknown planner {', '.join(map(repr, unknown))} "
+                f"(known: {', '.join(PLANNER_NAMES)})"
+            )
+        return tuple(dict.fromkeys(value))
+
+    @field_validator("jobs")
+    @classmethod
+    def _at_least_one_job(cls, value: int) -> int:
+        if value < 1:
+            raise ValueError(f"at least one worker is needed (got {value})")
+        return value
+
+    @model_validator(mode="after")
+    def _scheduler_needs_dask(self) -> SweepOptions:
+        if self.scheduler is not None and self.executor != "dask":
+            raise ValueError("--scheduler needs --executor dask")
+        return self
+
+
+def sweep_options(names: Mapping[str, str] | None = None, **fields: Any) -> SweepOptions:
+    """The validated options, or :class:`OptionsError` with one ``--option: problem`` line each.
+
+    ``names`` overrides the option spelled for a field (``run`` says ``--seed``).
+    """
+    spelled = {**OPTION_NAMES, **(names or {})}
+    try:
+        return SweepOptions(**fields)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            field = str(err["loc"][0]) if err["loc"] else ""
+            name = spelled.get(field, field)
+            message = str(err["msg"]).removeprefix("Value error, ")
+            lines.append(f"{name}: {message}" if name else message)
+        raise OptionsError(lines) from None
+
+
+def folder_problems(exc: SweepError) -> list[str]:
+    """The lines a :class:`~sensectl.sweep.SweepError` prints, with the options that fix it."""
+    if isinstance(exc, OutputFolderError):
+        return [f"--out: {problem}" for problem in exc.problems]
+    if isinstance(exc, FolderLockedError):
+        return [f"{exc}; wait for it to finish or choose another --out"]
+    if isinstance(exc, FolderMismatchError):
+        hint = " (`sensectl run` ignores the grid, `sensectl sweep` uses it)" if exc.layouts else ""
+        return [f"--out: {exc}{hint}; use --force to replace them or choose another --out"]
+    return list(exc.problems)

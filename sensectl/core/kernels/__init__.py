@@ -1,0 +1,53 @@
+"""Compiled (numba) production versions of everything one planner update evaluates.
+
+Each module is the compiled twin of a readable numpy reference that the tests trust (same
+discretisation; the numbers agree up to rounding, and the gradients also agree with central
+differences):
+
+=================  ==========================================  ================================
+module             what                                        reference
+=================  ==========================================  ================================
+:mod:`.specs`      the problem's constants as NamedTuples      --
+:mod:`.spline`     B-spline samples on grids (the one degree   ``bspline``
+                   dispatch), projection on control points
+:mod:`.horizon`    RK4 nodes over [s_t, 1]: path samples,      ``information.path_samples``,
+                   measurement information, noise term         ``measurement_information``,
+                                                               ``noise_term``
+:mod:`.schatten`   ||M||_mu (eq. 9) and its cotangent          ``information.schatten_gradient``
+:mod:`.riccati`    CRE: eq. (7) in s, RK4, discrete adjoint    ``information.cre_information``
+:mod:`.gramian`    OG: eqs. (3)-(4) in s, RK4, adjoint         ``information.observability_gramian``
+:mod:`.quadrature` tasks 1-3: coherency, regularity, energy    ``tasks.coherency``,
+                                                               ``regularity``, ``energy``
+:mod:`.composition` strict-priority composition                ``tasks.prioritized_velocity``
+:mod:`.law`        one whole update of the task law            ``planners.law_step`` composed of
+                                                               the references
+=================  ==========================================  ================================
+
+Every function is compiled with ``cache=True`` (``sensectl.core._jit``): compiled once, loaded
+from numba's on-disk cache afterwards. The information gradients are the exact derivatives of
+the discrete RK4 solutions (forward sensitivities in the reference, a discrete adjoint here: one
+forward and one backward sweep, see :mod:`.riccati`).
+"""
+
+from __future__ import annotations
+
+from sensectl.core.kernels.composition import prioritized_velocity
+from sensectl.core.kernels.gramian import og_cost_grad
+from sensectl.core.kernels.law import law
+from sensectl.core.kernels.quadrature import coherency, energy, gauss_legendre, regularity
+from sensectl.core.kernels.riccati import cre_cost_grad
+from sensectl.core.kernels.specs import InformationSpec, LawSettings, SplineSpec
+
+__all__ = [
+    "InformationSpec",
+    "LawSettings",
+    "SplineSpec",
+    "coherency",
+    "cre_cost_grad",
+    "energy",
+    "gauss_legendre",
+    "law",
+    "og_cost_grad",
+    "prioritized_velocity",
+    "regularity",
+]

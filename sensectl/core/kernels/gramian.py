@@ -1,0 +1,176 @@
+"""OG: the observability Gramian (eqs. 3-4) in s by fixed-step RK4 and its discrete adjoint.
+
+Reference: ``information.observability_gramian`` (forward sensitivities) and
+``information.schatten_gradient``; the tests compare. The Gramian's sensitivity matrix is
+S = [[1, 0, a], [0, 1, b], [0, 0, 1]] (only a and b move), so the forward sweep keeps two numbers
+of S and six of G per step, and the backward sweep carries dJ/d(a, b) (see :mod:`.riccati` for
+the scheme).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.core._jit import jit, jit_inline
+from sensectl.core.kernels.horizon import CI00, CI01, CI11, CW0, CW1, DX, DY, INV_N2, horizon_nodes
+from sensectl.core.kernels.schatten import plus_symmetric, schatten_cotangent
+from sensectl.core.kernels.specs import InformationArg, InformationSpec, SplineArg, SplineSpec
+from sensectl.core.kernels.spline import project
+
+FloatArray = NDArray[np.float64]
+
+
+@jit_inline
+def _gramian_f(
+    sa: float, sb: float, par: FloatArray, i: int
+) -> tuple[float, float, float, float, float, float]:
+    """dG/ds = c S^T H^T R^-1 H S at S = [[1, 0, a], [0, 1, b], [0, 0, 1]] (eq. 3), 6 entries.
+
+    With E = S[:2] and the 2 x 2 block c I2 of c H^T R^-1 H: c S^T HRH S = E^T (c I2) E.
+    """
+    c00 = par[i, CI00]
+    c01 = par[i, CI01]
+    c11 = par[i, CI11]
+    v0 = c00 * sa + c01 * sb
+    v1 = c01 * sa + c11 * sb
+    return c00, c01, v0, c11, v1, sa * v0 + sb * v1
+
+
+@jit_inline
+def _gramian_vjp(
+    sa: float, sb: float, wt: float, L: FloatArray, par: FloatArray, i: int, bar: FloatArray
+) -> tuple[float, float]:
+    """Reverse mode of one stage term wt <Lambda, c S^T HRH S> (eq. 3).
+
+    Adds its derivative w.r.t. (x, y, x', y') to bar[i] and returns d/d(a, b). With
+    Omega = E Lambda E^T (2 x 2): <Lambda, E^T (c I2) E> = <Omega, c I2>, whose g-derivative is
+    8 c Omega w and whose g'-derivative is <Omega, c I2> g' / n^2 (through c = n / v).
+    """
+    l00 = L[0, 0]
+    l01 = L[0, 1]
+    l02 = L[0, 2]
+    l11 = L[1, 1]
+    l12 = L[1, 2]
+    l22 = L[2, 2]
+    o00 = l00 + 2.0 * sa * l02 + sa * sa * l22
+    o01 = l01 + sa * l12 + sb * l02 + sa * sb * l22
+    o11 = l11 + 2.0 * sb * l12 + sb * sb * l22
+    c00 = par[i, CI00]
+    c01 = par[i, CI01]
+    c11 = par[i, CI11]
+    t = o00 * c00 + 2.0 * o01 * c01 + o11 * c11
+    cw0 = par[i, CW0]
+    cw1 = par[i, CW1]
+    inv_n2 = par[i, INV_N2]
+    bar[i, 0] += wt * (o00 * cw0 + o01 * cw1)
+    bar[i, 1] += wt * (o01 * cw0 + o11 * cw1)
+    bar[i, 2] += wt * t * par[i, DX] * inv_n2
+    bar[i, 3] += wt * t * par[i, DY] * inv_n2
+    # d/de <Omega, c I2> = 2 c I2 (l + Lambda22 e), l = Lambda[:2, 2], e = (a, b)
+    m0 = l02 + l22 * sa
+    m1 = l12 + l22 * sb
+    return wt * 2.0 * (c00 * m0 + c01 * m1), wt * 2.0 * (c01 * m0 + c11 * m1)
+
+
+@jit
+def og_cost_grad(
+    ctrl: FloatArray,
+    spline: SplineArg,
+    s_t: float,
+    Y_add: FloatArray,
+    info: InformationArg,
+) -> tuple[float, FloatArray, FloatArray]:
+    """OG cost J = ||Y_add + G_o(s_t, 1)||_mu (eqs. 3, 4, 9, W = R^-1) and its exact gradient.
+
+    dS/ds = A_s S, S(s_t) = I and dG/ds = c S^T H^T R^-1 H S by classical RK4 on
+    ``info.n_steps`` uniform steps over [s_t, 1]; the gradient is the exact derivative of that
+    discrete solution (discrete adjoint). Only S[0, 2] = a and S[1, 2] = b move (a' = -y',
+    b' = x'). ``info.W`` is not used (the Gramian has no process noise). Reference:
+    ``information.observability_gramian`` + ``information.schatten_gradient``.
+
+    Parameters
+    ----------
+    ctrl : (N, 2) control points. spline, info : the specs (or their plain tuples, see
+    :mod:`.specs`). Y_add : (3, 3) symmetric.
+
+    Returns
+    -------
+    value : float
+    grad : ndarray, shape (2N,), dJ/dp for p = (x_1 .. x_N, y_1 .. y_N)
+    matrix : ndarray, shape (3, 3), Y_add + G_o(s_t, 1)
+    """
+    spline = SplineSpec(*spline)
+    info = InformationSpec(*info)
+    n_ctrl = ctrl.shape[0]
+    n_steps = info.n_steps
+    h = (1.0 - s_t) / n_steps
+    hh = 0.5 * h
+    h6 = h / 6.0
+    h3 = h / 3.0
+    n_nodes = 2 * n_steps + 1
+    span, B, par = horizon_nodes(ctrl, spline, s_t, n_steps, info)
+
+    # forward sweep: (a, b) at the start of every step
+    ab = np.empty((n_steps, 2))
+    sa = 0.0
+    sb = 0.0
+    g00 = 0.0
+    g01 = 0.0
+    g02 = 0.0
+    g11 = 0.0
+    g12 = 0.0
+    g22 = 0.0
+    for k in range(n_steps):
+        i0 = 2 * k
+        ab[k, 0] = sa
+        ab[k, 1] = sb
+        dx0 = par[i0, DX]
+        dy0 = par[i0, DY]
+        dxm = par[i0 + 1, DX]
+        dym = par[i0 + 1, DY]
+        dx1 = par[i0 + 2, DX]
+        dy1 = par[i0 + 2, DY]
+        p0, p1, p2, p3, p4, p5 = _gramian_f(sa, sb, par, i0)
+        q0, q1, q2, q3, q4, q5 = _gramian_f(sa - hh * dy0, sb + hh * dx0, par, i0 + 1)
+        r0, r1, r2, r3, r4, r5 = _gramian_f(sa - hh * dym, sb + hh * dxm, par, i0 + 1)
+        t0, t1, t2, t3, t4, t5 = _gramian_f(sa - h * dym, sb + h * dxm, par, i0 + 2)
+        g00 = g00 + h6 * (p0 + 2.0 * q0 + 2.0 * r0 + t0)
+        g01 = g01 + h6 * (p1 + 2.0 * q1 + 2.0 * r1 + t1)
+        g02 = g02 + h6 * (p2 + 2.0 * q2 + 2.0 * r2 + t2)
+        g11 = g11 + h6 * (p3 + 2.0 * q3 + 2.0 * r3 + t3)
+        g12 = g12 + h6 * (p4 + 2.0 * q4 + 2.0 * r4 + t4)
+        g22 = g22 + h6 * (p5 + 2.0 * q5 + 2.0 * r5 + t5)
+        sa = sa + h6 * (-dy0 - 2.0 * dym - 2.0 * dym - dy1)
+        sb = sb + h6 * (dx0 + 2.0 * dxm + 2.0 * dxm + dx1)
+
+    M = plus_symmetric(g00, g01, g02, g11, g12, g22, Y_add)
+    value, Lm = schatten_cotangent(M, info.mu)
+
+    # backward sweep: (abar, bbar) = dJ/d(a_{k+1}, b_{k+1})
+    bar = np.zeros((n_nodes, 4))
+    abar = 0.0
+    bbar = 0.0
+    for k in range(n_steps - 1, -1, -1):
+        i0 = 2 * k
+        sa = ab[k, 0]
+        sb = ab[k, 1]
+        dx0 = par[i0, DX]
+        dy0 = par[i0, DY]
+        dxm = par[i0 + 1, DX]
+        dym = par[i0 + 1, DY]
+        ga1, gb1 = _gramian_vjp(sa, sb, h6, Lm, par, i0, bar)
+        ga2, gb2 = _gramian_vjp(sa - hh * dy0, sb + hh * dx0, h3, Lm, par, i0 + 1, bar)
+        ga3, gb3 = _gramian_vjp(sa - hh * dym, sb + hh * dxm, h3, Lm, par, i0 + 1, bar)
+        ga4, gb4 = _gramian_vjp(sa - h * dym, sb + h * dxm, h6, Lm, par, i0 + 2, bar)
+        # a2 = a - h/2 y'_0, a3 = a - h/2 y'_m, a4 = a - h y'_m,
+        # a_{k+1} = a - h/6 (y'_0 + 4 y'_m + y'_1); b likewise with +x'
+        bar[i0, 2] += hh * gb2 + h6 * bbar
+        bar[i0, 3] -= hh * ga2 + h6 * abar
+        bar[i0 + 1, 2] += hh * gb3 + h * gb4 + 4.0 * h6 * bbar
+        bar[i0 + 1, 3] -= hh * ga3 + h * ga4 + 4.0 * h6 * abar
+        bar[i0 + 2, 2] += h6 * bbar
+        bar[i0 + 2, 3] -= h6 * abar
+        abar += ga1 + ga2 + ga3 + ga4
+        bbar += gb1 + gb2 + gb3 + gb4
+    return value, project(span, B, bar, n_ctrl), M

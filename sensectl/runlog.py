@@ -1,0 +1,244 @@
+"""The log of one closed-loop run: its rows as they happen, then its tables and its summary.
+
+:class:`RunLog` owns what a run records (one row per simulation step, one per planner update,
+the update count and the time spent planning) and turns the rows into the columns of the results
+contract (:mod:`sensectl.runresult`): ``timeseries`` and ``plan`` tables and the ``summary`` row.
+Rows are gathered by reference (no array appended is ever modified afterwards) and stacked into
+columns once, at the end of the run.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.core.angles import wrap
+from sensectl.core.ekf import Belief
+from sensectl.runresult import (
+    BELIEF_COLUMNS,
+    COV_COLUMNS,
+    SUMMARY_COLUMNS,
+    plan_columns,
+    timeseries_columns,
+)
+
+FloatArray = NDArray[np.float64]
+
+#: (row, column) of each unique covariance entry, in the order of ``COV_COLUMNS``.
+_COV_ENTRIES: dict[str, tuple[int, int]] = dict(
+    zip(COV_COLUMNS, ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)), strict=True)
+)
+#: A plan row's matrix when the planner has no information measure (random).
+_NO_MATRIX = np.full((3, 3), math.nan)
+
+
+class _Rows:
+    """Rows of named fields; :meth:`stacked` turns a field into an array."""
+
+    def __init__(self, *fields: str) -> None:
+        self._lists: dict[str, list[Any]] = {name: [] for name in fields}
+        self._order = tuple(self._lists.values())
+
+    def add(self, *values: Any) -> None:
+        for column, value in zip(self._order, values, strict=True):
+            column.append(value)
+
+    def __len__(self) -> int:
+        return len(self._order[0])
+
+    def stacked(self, name: str) -> FloatArray:
+        """Field ``name`` over the rows, shape (rows, *field shape)."""
+        return np.asarray(self._lists[name], dtype=float)
+
+
+class RunLog:
+    """What one run records, and the tables and summary made of it.
+
+    ``updates`` counts every planner update that ran (one that diverged included);
+    ``planner_seconds`` is the wall time spent in them.
+    """
+
+    def __init__(self, n_markers: int, n_ctrl: int) -> None:
+        self.n_markers = n_markers
+        self.n_ctrl = n_ctrl
+        self.updates = 0
+        self.planner_seconds = 0.0
+        self._plan = _Rows("t", "s", "ctrl", "mean", "cov", "cost", "energy_left", "matrix")
+        self._steps = _Rows(
+            "t", "s", "q", "mean", "cov", "P_cons", "P_act", "coherency", "z", "u", "energy"
+        )
+
+    def plan_row(
+        self, t: float, s: float, ctrl_before: FloatArray, belief: Belief, cost: float,
+        energy_left: float, matrix: FloatArray | None,
+    ) -> None:  # fmt: skip
+        """One planner update: the control points it started from, the belief it used and
+        task 4's measure (``cost`` NaN and ``matrix`` None for the random planner)."""
+        self._plan.add(
+            t, s, ctrl_before, belief.mean, belief.cov, cost, energy_left,
+            _NO_MATRIX if matrix is None else matrix,
+        )  # fmt: skip
+
+    def step_row(
+        self, t: float, s: float, q: FloatArray, belief: Belief, P_cons: FloatArray,
+        P_act: FloatArray, coherency: FloatArray, z: FloatArray, u: FloatArray, energy: float,
+    ) -> None:  # fmt: skip
+        """One simulation step (row 0 is t0): truth, the three covariances, the coherency
+        error (3,), the measurements (m,), the wheel speeds (2,) and the energy spent."""
+        self._steps.add(t, s, q, belief.mean, belief.cov, P_cons, P_act, coherency, z, u, energy)
+
+    # ---- tables ----------------------------------------------------------------------------
+
+    def timeseries(self) -> dict[str, FloatArray]:
+        """Columns of ``timeseries.parquet`` (keys ``runresult.timeseries_columns``)."""
+        log, n = self._steps, len(self._steps)
+        q = log.stacked("q").reshape(n, 3)
+        mean = log.stacked("mean").reshape(n, 3)
+        cov = log.stacked("cov").reshape(n, 3, 3)
+        lam_f = np.linalg.eigvalsh(cov)  # ascending, (n, 3)
+        lam_c = np.linalg.eigvalsh(log.stacked("P_cons").reshape(n, 3, 3))
+        lam_a = np.linalg.eigvalsh(log.stacked("P_act").reshape(n, 3, 3))
+        coh = log.stacked("coherency").reshape(n, 3)
+        z = log.stacked("z").reshape(n, self.n_markers)
+        u = log.stacked("u").reshape(n, 2)
+        out = {
+            "t": log.stacked("t"),
+            "s": log.stacked("s"),
+            "x": q[:, 0],
+            "y": q[:, 1],
+            "theta": q[:, 2],
+            **_belief_columns(mean, cov),
+            "info_lambda_min": 1.0 / lam_c[:, 2],
+            "info_lambda_max": 1.0 / lam_c[:, 0],
+            "filter_info_lambda_min": 1.0 / lam_f[:, 2],
+            "filter_info_lambda_max": 1.0 / lam_f[:, 0],
+            "actual_cov_lambda_max": lam_a[:, 2],
+            "coherency_pos": np.hypot(coh[:, 0], coh[:, 1]),
+            "coherency_theta": coh[:, 2],
+            **{f"z_{i + 1}": z[:, i] for i in range(self.n_markers)},
+            "omega_R": u[:, 0],
+            "omega_L": u[:, 1],
+            "energy": log.stacked("energy"),
+        }
+        names = timeseries_columns(self.n_markers)
+        return {name: np.ascontiguousarray(out[name]) for name in names}
+
+    def plan(self) -> dict[str, FloatArray]:
+        """Columns of ``plan.parquet`` (keys :func:`~sensectl.runresult.plan_columns`)."""
+        log, n, n_ctrl = self._plan, len(self._plan), self.n_ctrl
+        ctrl = log.stacked("ctrl").reshape(n, n_ctrl, 2)
+        stack = log.stacked("matrix").reshape(n, 3, 3)
+        lam = np.full((n, 3), math.nan)
+        known = np.isfinite(stack).all(axis=(1, 2))
+        if known.any():
+            lam[known] = np.linalg.eigvalsh(stack[known])
+        out = {
+            "t": log.stacked("t"),
+            "s": log.stacked("s"),
+            **{f"ctrl_x_{j + 1}": ctrl[:, j, 0] for j in range(n_ctrl)},
+            **{f"ctrl_y_{j + 1}": ctrl[:, j, 1] for j in range(n_ctrl)},
+            **_belief_columns(
+                log.stacked("mean").reshape(n, 3), log.stacked("cov").reshape(n, 3, 3)
+            ),
+            "pred_lambda_min": lam[:, 0],
+            "pred_lambda_max": lam[:, 2],
+            "cost": log.stacked("cost"),
+            "energy_left": log.stacked("energy_left"),
+        }
+        return {name: np.ascontiguousarray(out[name]) for name in plan_columns(n_ctrl)}
+
+
+def _belief_columns(mean: FloatArray, cov: FloatArray) -> dict[str, FloatArray]:
+    """The :data:`BELIEF_COLUMNS` from means (n, 3) and covariances (n, 3, 3)."""
+    entries = [
+        mean[:, 0],
+        mean[:, 1],
+        mean[:, 2],
+        *(cov[:, a, b] for a, b in _COV_ENTRIES.values()),
+    ]
+    return {
+        name: np.ascontiguousarray(col) for name, col in zip(BELIEF_COLUMNS, entries, strict=True)
+    }
+
+
+def _finite(*arrays: FloatArray) -> bool:
+    """All entries finite (a sum is NaN or infinite as soon as one entry is)."""
+    return math.isfinite(sum(float(a.sum()) for a in arrays))
+
+
+def summary_row(
+    *,
+    planner: str,
+    seed: int,
+    status: str,
+    reason: str,
+    t: float,
+    energy_spent: float,
+    q_true: FloatArray,
+    belief: Belief,
+    P_cons: FloatArray,
+    P_act: FloatArray,
+    timeseries: dict[str, FloatArray],
+    min_speed_ratio: float,
+    scored: NDArray[np.bool_],
+    updates: int,
+    wall: float,
+    planner_seconds: float,
+) -> dict[str, Any]:
+    """The run's summary row (keys :data:`~sensectl.runresult.SUMMARY_COLUMNS`, NaN where
+    undefined): final truth, estimate, error (angle wrapped), the three covariances at t_f,
+    NEES, and the coherency error over the time-series rows ``scored`` (bool, per row)."""
+    nan = math.nan
+    row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, nan)
+    row.update(
+        planner=planner,
+        seed=int(seed),
+        status=status,
+        reason=reason,
+        t_final=t,
+        energy=energy_spent,
+        iterations=int(updates),
+        wall_s=wall,
+        ms_per_iteration=1e3 * planner_seconds / updates if updates else nan,
+        min_speed_ratio=min_speed_ratio if math.isfinite(min_speed_ratio) else nan,
+    )
+    err = belief.mean - q_true
+    err[2] = float(wrap(err[2]))
+    row.update(
+        x=q_true[0],
+        y=q_true[1],
+        theta=q_true[2],
+        x_hat=belief.mean[0],
+        y_hat=belief.mean[1],
+        theta_hat=belief.mean[2],
+        err_x=err[0],
+        err_y=err[1],
+        err_theta=err[2],
+    )
+    if _finite(P_cons, belief.cov, P_act):
+        lam_c = np.linalg.eigvalsh(P_cons)
+        lam_f = np.linalg.eigvalsh(belief.cov)
+        lam_a = np.linalg.eigvalsh(P_act)
+        row.update(
+            info_lambda_min=1.0 / lam_c[-1],
+            info_lambda_max=1.0 / lam_c[0],
+            cov_lambda_max=lam_c[-1],
+            cov_trace=float(np.trace(P_cons)),
+            filter_info_lambda_min=1.0 / lam_f[-1],
+            filter_info_lambda_max=1.0 / lam_f[0],
+            filter_cov_lambda_max=lam_f[-1],
+            filter_cov_trace=float(np.trace(belief.cov)),
+            actual_cov_lambda_max=lam_a[-1],
+            actual_cov_trace=float(np.trace(P_act)),
+            nees=float(err @ np.linalg.solve(belief.cov, err)),
+        )
+    if scored.any():
+        pos = np.asarray(timeseries["coherency_pos"])[scored]
+        ang = np.asarray(timeseries["coherency_theta"])[scored]
+        row["coherency_rms"] = float(np.sqrt(np.mean(pos**2)))
+        row["coherency_max"] = float(np.max(pos))
+        row["coherency_theta_max"] = float(np.max(np.abs(ang)))
+    return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in row.items()}

@@ -1,0 +1,285 @@
+"""The sweep loop: run the tasks not done yet on an executor, write each result as it arrives,
+retry the tasks a dead worker took with it, and account for every task.
+
+:func:`execute` owns the in-flight accounting (at most ``Executor.capacity`` results in the
+parent at once, so a sweep of any size keeps the parent's memory flat), the retries (the tasks
+in flight when a worker process died are retried *alone*, one at a time, so that a second
+death is attributable; a task that dies :data:`~sensectl.sweep.tasks.MAX_ATTEMPTS` times is
+written as ``"failed"`` and the sweep goes on) and the :class:`ExecutionReport`. Only the parent
+writes files (:func:`write_run`); a run is done when its ``summary.json`` exists.
+
+The engine never prints: it reports through the :class:`Progress` protocol (the CLI draws a
+progress bar; :class:`SilentProgress` reports nothing).
+"""
+
+from __future__ import annotations
+
+import functools
+import shutil
+from collections import Counter, deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Protocol
+
+from sensectl import results
+from sensectl.runresult import RunResult
+from sensectl.sweep.executors import Executor
+from sensectl.sweep.tasks import MAX_ATTEMPTS, Outcome, Recorded, Task, failure_row
+from sensectl.sweep.worker import record_in_worker, run_task
+
+
+class Progress(Protocol):
+    """Where the sweep loop reports (the CLI draws a rich progress bar on stderr)."""
+
+    def start(self, total: int, done: int) -> None:
+        """``total`` tasks, ``done`` of them finished before (resume)."""
+        ...
+
+    def advance(self, task: Task, status: str) -> None:
+        """One run finished with ``status``."""
+        ...
+
+    def note(self, message: str) -> None:
+        """A line for the user (pool rebuilt, recording failed, ...)."""
+        ...
+
+    def stop(self) -> None:
+        """The loop ended (normally or not)."""
+        ...
+
+
+class SilentProgress:
+    """A :class:`Progress` that reports nothing."""
+
+    def start(self, total: int, done: int) -> None:
+        pass
+
+    def advance(self, task: Task, status: str) -> None:
+        pass
+
+    def note(self, message: str) -> None:
+        pass
+
+    def stop(self) -> None:
+        pass
+
+
+@dataclass
+class ExecutionReport:
+    """What :func:`execute` did: statuses of every task (skipped ones included)."""
+
+    total: int = 0
+    skipped: int = 0
+    ran: int = 0
+    retried: int = 0
+    statuses: Counter[str] = field(default_factory=Counter)
+    not_ok: list[tuple[str, str, str]] = field(default_factory=list)  # (label, status, reason)
+
+
+# --- one run's folder (the parent only) ---------------------------------------------------------
+
+
+def write_run(root: Path, task: Task, outcome: Outcome, *, progress: Progress) -> dict[str, Any]:
+    """Write one finished run below ``root``; ``summary.json`` last. Returns its row.
+
+    Any leftover of an earlier, interrupted write of this run (no ``summary.json``) is removed
+    first. Every file is written atomically (temporary file + rename). A recorder failure is
+    reported through ``progress.note`` but does not fail the run: its numbers are sound.
+    """
+    path = task.run_dir(root)
+    if path.exists():
+        shutil.rmtree(path)
+    path.mkdir(parents=True)
+    files: dict[str, bytes] = {}
+    if isinstance(outcome, Recorded):
+        files = outcome.files
+        if outcome.warning:
+            progress.note(f"warning: {task.label}: {outcome.warning}")
+        outcome = outcome.result
+    if isinstance(outcome, RunResult):
+        results.atomic_write_columns(path / results.TIMESERIES, outcome.timeseries)
+        results.atomic_write_columns(path / results.PLAN, outcome.plan)
+        for name, data in files.items():
+            results.atomic_write_bytes(path / name, data)
+        row = dict(outcome.summary)
+    else:
+        row = dict(outcome)
+    row = task.decorate(row)
+    results.atomic_write_json(path / results.RUN_SUMMARY, row)
+    return row
+
+
+def _done_row(task: Task, root: Path) -> dict[str, Any] | None:
+    """The row of a finished run (its ``summary.json``), or ``None`` if it still has to run."""
+    path = task.run_dir(root) / results.RUN_SUMMARY
+    if not path.exists():
+        return None
+    try:
+        return results.read_run_summary(path)
+    except (OSError, ValueError):
+        return None  # unreadable (cannot happen with atomic writes): run it again
+
+
+# --- the loop -----------------------------------------------------------------------------------
+
+
+def execute(
+    tasks: Sequence[Task],
+    root: Path,
+    make: Callable[[], Executor],
+    *,
+    record: bool = True,
+    metadata: dict[str, str] | None = None,
+    progress: Progress | None = None,
+    worker: Callable[[Task], Outcome] = run_task,
+    max_attempts: int = MAX_ATTEMPTS,
+    poll: float = 0.5,
+) -> ExecutionReport:
+    """Run the tasks not done yet, writing each result as it arrives.
+
+    Parameters
+    ----------
+    tasks : every task of the sweep; those with a ``summary.json`` below ``root`` are skipped.
+    root : the results folder (locked by the caller).
+    make : builds the executor, only when some task remains.
+    record : recordings (``sensectl.recording``) for each run, encoded by the workers
+        (:func:`~sensectl.sweep.worker.record_in_worker`) and written here.
+    metadata : string metadata for the recordings (scenario, digest, ...).
+    progress : where to report; silent by default.
+    worker : the top-level worker function (picklable); tests pass one that injects faults.
+    max_attempts : attempts of a task whose worker process died.
+    poll : seconds between wake-ups while waiting (keeps Ctrl-C responsive).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        After ending the workers and removing the run being written: nothing partial is left.
+    """
+    progress = progress or SilentProgress()
+    meta = metadata or {}
+    if record:
+        worker = functools.partial(record_in_worker, worker, meta)
+    report = ExecutionReport(total=len(tasks))
+    todo: deque[Task] = deque()
+    for task in tasks:
+        row = _done_row(task, root)
+        if row is None:
+            todo.append(task)
+        else:
+            report.skipped += 1
+            _count(report, task, row)
+    progress.start(report.total, report.skipped)
+    if not todo:
+        progress.stop()
+        return report
+
+    suspects: deque[Task] = deque()  # lost with a broken pool: retried one at a time, alone
+    inflight: dict[Future[Outcome], Task] = {}
+    writing: Path | None = None
+    executor = make()
+    broken = False  # the pool broke: take the in-flight futures' results, then restart
+    lost: list[Task] = []  # tasks lost with the current break
+    cancel = True
+    try:
+        while todo or suspects or inflight:
+            if not broken:
+                broken = _fill(executor, worker, todo, suspects, inflight)
+            if inflight:
+                for future in executor.wait(set(inflight), poll):
+                    task = inflight.pop(future)
+                    outcome, died = _outcome(executor, future, task, max_attempts)
+                    del future  # with its result: nothing but ``outcome`` holds it now
+                    if died:
+                        broken = True
+                        if outcome is None:  # retry it alone once the pool is rebuilt
+                            lost.append(task)
+                            suspects.append(replace(task, attempt=task.attempt + 1))
+                            report.retried += 1
+                            continue
+                        progress.note(f"warning: {task.label} killed its worker process on "
+                                      f"each of {max_attempts} attempts: marked failed")
+                    assert outcome is not None
+                    writing = task.run_dir(root)
+                    row = write_run(root, task, outcome, progress=progress)
+                    writing = None
+                    del outcome
+                    report.ran += 1
+                    _count(report, task, row)
+                    progress.advance(task, str(row.get("status")))
+            if broken and not inflight:
+                if lost:
+                    labels = ", ".join(t.label for t in lost)
+                    progress.note(
+                        f"warning: a worker process died; rebuilding the pool and retrying the "
+                        f"{len(lost)} run(s) in flight one at a time ({labels})"
+                    )
+                    lost = []
+                executor.restart()
+                broken = False
+        cancel = False
+    finally:
+        executor.close(cancel=cancel)
+        if writing is not None and not (writing / results.RUN_SUMMARY).exists():
+            shutil.rmtree(writing, ignore_errors=True)
+        progress.stop()
+    return report
+
+
+def _outcome(
+    executor: Executor, future: Future[Outcome], task: Task, max_attempts: int
+) -> tuple[Outcome | None, bool]:
+    """``(outcome, died)`` of a finished future; ``died``: its worker process died.
+
+    The outcome is ``None`` when the worker died and a retry is due, a failure row when the
+    worker died on the last attempt or the future raised anything else.
+    """
+    try:
+        return future.result(), False
+    except Exception as exc:  # noqa: BLE001 - every error becomes a row, never a crash
+        if not executor.is_broken(exc):
+            return failure_row(task, f"{type(exc).__name__}: {exc}"), False
+        if task.attempt + 1 < max_attempts:
+            return None, True
+        reason = f"worker process died ({type(exc).__name__}) on each of {max_attempts} attempts"
+        return failure_row(task, reason), True
+
+
+def _fill(
+    executor: Executor,
+    worker: Callable[[Task], Outcome],
+    todo: deque[Task],
+    suspects: deque[Task],
+    inflight: dict[Future[Outcome], Task],
+) -> bool:
+    """Submit work: suspects one at a time and alone, otherwise up to the capacity.
+
+    Returns True when the pool turned out to be broken on submission.
+    """
+    while True:
+        if suspects:
+            if inflight:
+                return False
+            source = suspects
+        elif todo and len(inflight) < executor.capacity:
+            source = todo
+        else:
+            return False
+        task = source.popleft()
+        try:
+            future = executor.submit(worker, task)
+        except Exception as exc:
+            if not executor.is_broken(exc):
+                raise
+            source.appendleft(task)  # the pool broke under us: resubmit after the restart
+            return True
+        inflight[future] = task
+
+
+def _count(report: ExecutionReport, task: Task, row: dict[str, Any]) -> None:
+    status = str(row.get("status", "failed"))
+    report.statuses[status] += 1
+    if status != "ok":
+        reason = row.get("reason")
+        report.not_ok.append((task.label, status, reason if isinstance(reason, str) else ""))
