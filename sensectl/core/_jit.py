@@ -1,6 +1,12 @@
 """The numba decorators of every compiled function in :mod:`sensectl.core` (one place for the
 compile options).
 
+Every compiled function must set these options explicitly: numba compiles a function that does
+not set an option with the option of its first *caller*, and caches that. A B-spline routine
+first compiled for a kernel (fused multiply-adds) and one first compiled for the numpy
+reference (none) round differently, so without explicit options the numbers of a run depended on
+which code had filled numba's cache first (``tests/unit/test_compile_options.py``).
+
 ``cache=True``: compiled once, loaded from numba's on-disk cache afterwards.
 ``error_model="numpy"``: a division by zero (a singular path, |gamma'| = 0) yields inf/nan, which
 the closed loop catches as non-finite numbers, instead of raising ZeroDivisionError.

@@ -8,9 +8,10 @@ derivatives, "The NURBS Book" A2.2/A2.3, compiled with numba for the planner's h
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
+
+from sensectl.core._jit import jit
 
 FloatArray = NDArray[np.float64]
 
@@ -49,7 +50,7 @@ def basis_matrix(knots: FloatArray, degree: int, s: FloatArray, nu: int = 0) -> 
     return np.asarray(np.nan_to_num(np.asarray(out, dtype=np.float64)), dtype=np.float64)
 
 
-@nb.njit(cache=True)
+@jit
 def find_span(knots: FloatArray, degree: int, s: float) -> int:
     """Index i with knots[i] <= s < knots[i+1] (the last non-empty span at s = end)."""
     n = len(knots) - degree - 2  # index of the last control point
@@ -69,7 +70,7 @@ def find_span(knots: FloatArray, degree: int, s: float) -> int:
     return mid
 
 
-@nb.njit(cache=True)
+@jit
 def basis_derivatives(
     knots: FloatArray, degree: int, s: float, n_der: int
 ) -> tuple[int, FloatArray]:
@@ -131,7 +132,7 @@ def basis_derivatives(
     return span, ders
 
 
-@nb.njit(cache=True)
+@jit
 def dense_basis(knots: FloatArray, degree: int, s: FloatArray, n_der: int) -> FloatArray:
     """Dense basis and derivatives at many points, shape (n_der + 1, len(s), N).
 

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.core import markers as mk
 from sensectl.core import unicycle as uni
+from sensectl.core._jit import jit
 from sensectl.core.angles import wrap
 
 FloatArray = NDArray[np.float64]
@@ -38,7 +38,7 @@ def symmetrize(P: FloatArray) -> FloatArray:
     return np.asarray(0.5 * (P + P.T))
 
 
-@nb.njit(cache=True)
+@jit
 def _spd_inverse(P: FloatArray) -> FloatArray:
     Y = np.linalg.solve(P, np.eye(P.shape[0]))
     return 0.5 * (Y + Y.T)

@@ -16,9 +16,10 @@ The flat outputs are the position (x, y) = gamma(s). Along the path at constant 
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
+
+from sensectl.core._jit import jit
 
 FloatArray = NDArray[np.float64]
 
@@ -50,7 +51,7 @@ def jacobian_B(q: FloatArray, T: FloatArray) -> FloatArray:
     return G @ T
 
 
-@nb.njit(cache=True)
+@jit
 def _arc(q: FloatArray, v: float, w: float, dt: float) -> tuple[FloatArray, FloatArray]:
     x, y, th = q[0], q[1], q[2]
     dth = w * dt
