@@ -102,20 +102,9 @@ def kernel_figures(quick: bool) -> Figures:
     cfg = problem.cfg
     zero = np.zeros((3, 3))
     batches = 100 if quick else 400
-    cre = per_call(
-        lambda: kernels.cre_cost_grad(
-            ctrl, problem.knots, problem.degree, 0.0, info, zero, problem.markers, problem.R_inv,
-            problem.W, problem.speed, cfg.horizon_steps, cfg.schatten_mu,
-        ),
-        10, batches,
-    )
-    og = per_call(
-        lambda: kernels.og_cost_grad(
-            ctrl, problem.knots, problem.degree, 0.0, info, problem.markers, problem.R_inv,
-            problem.speed, cfg.horizon_steps, cfg.schatten_mu,
-        ),
-        10, batches,
-    )
+    spline, spec = problem.packed.spline, problem.packed.information  # as the planners call them
+    cre = per_call(lambda: kernels.cre_cost_grad(ctrl, spline, 0.0, info, zero, spec), 10, batches)
+    og = per_call(lambda: kernels.og_cost_grad(ctrl, spline, 0.0, info, spec), 10, batches)
     model = information.PathModel(problem.markers, problem.R_inv, problem.W, problem.speed)
 
     def reference() -> None:

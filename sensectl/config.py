@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+#: The planners a scenario may name (the registry ``planners.PLANNERS`` has the same keys; kept
+#: here so that validating a scenario does not import the compiled planners).
 PLANNER_NAMES = ("cre", "og", "random")
 
 

@@ -5,13 +5,14 @@ A scenario is a TOML file with top-level ``name``, ``seed``, ``seeds``, ``planne
 ``[sweep]`` grid. Every field has a default equal to the :mod:`sensectl.config` dataclass
 default (only ``name`` is required), so a missing section is fine; unknown keys anywhere are not.
 
-Validation happens here, at the edge, and only here (style rule 1): :func:`load_scenario` and
+Validation happens here, at the edge, and only here: :func:`load_scenario` and
 :func:`parse_scenario` raise :class:`ScenarioError` with one short line per problem, each starting
 with the dotted path of the field, e.g. ``markers.noise[1]: must be > 0``. Keys that contain dots
 (the ``[sweep]`` parameters) are quoted as in TOML: ``sweep."actuation.scale"[2]: must be > 0``.
 
 Units are SI, angles in radians, time in seconds; state order (x, y, theta), input order
-(omega_R, omega_L). R and V are continuous-time intensities (see ``design.md``).
+(omega_R, omega_L). R and V are continuous-time intensities (``docs/method.md``, "Noise
+conventions").
 
 Layering: this module imports :mod:`sensectl.config` (and pydantic, tomllib), nothing else from
 sensectl.
@@ -269,7 +270,7 @@ class RobotSection(BaseModel):
     """``[robot]``: the differential-drive unicycle of Sec. V (lengths [m], speed [m/s]).
 
     The paper leaves r and b open; r = 0.1 m, b = 0.5 m give Table I magnitudes
-    (numerics-notes.md).
+    (``docs/method.md``, "Assumptions the paper leaves open").
     """
 
     model_config = _SECTION_CONFIG

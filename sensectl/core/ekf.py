@@ -1,7 +1,7 @@
 """Continuous-discrete Extended Kalman Filter as pure functions of an immutable belief.
 
-Noise intensities are continuous-time (see README, "Conventions"): over a step of length dt the
-actuation noise on the wheel speeds has covariance V/dt, so the state receives
+Noise intensities are continuous-time (``docs/method.md``, "Noise conventions"): over a step of
+length dt the actuation noise on the wheel speeds has covariance V/dt, so the state receives
 ``Q = B V B^T dt``; a measurement taken once per step has covariance ``R/dt``. With these, the
 filter's information along a fixed path converges to the Riccati solution of eq. (7) as dt -> 0.
 

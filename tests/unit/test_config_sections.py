@@ -78,3 +78,12 @@ def _another_value(value: object, annotation: object, factor: float) -> object:
 
 def _as_config(value: object) -> object:
     return tuple(value) if isinstance(value, list) else value
+
+
+def test_the_planner_registry_is_what_scenarios_accept() -> None:
+    """``config.PLANNER_NAMES`` (what scenario files may name, without importing the compiled
+    planners) and the registry ``planners.PLANNERS`` list the same planners, in order."""
+    from sensectl.config import PLANNER_NAMES
+    from sensectl.planners import PLANNERS
+
+    assert tuple(PLANNERS) == PLANNER_NAMES

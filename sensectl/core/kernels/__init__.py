@@ -23,8 +23,18 @@ module             what                                        reference
                                                                the references
 =================  ==========================================  ================================
 
-Every function is compiled with ``cache=True`` (``sensectl.core._jit``): compiled once, loaded
-from numba's on-disk cache afterwards. The information gradients are the exact derivatives of
+Every function is compiled with the options of ``sensectl.core._jit`` (cached on disk, numpy
+error model, fused multiply-adds only).
+
+Degree
+------
+Two compiled bodies are specialised for the cubic path (Table I's degree): the samples of the
+RK4 horizon (:func:`.spline.sample_basis`) and the quadrature of tasks 2-3
+(:func:`.quadrature.quadrature_terms`), each calling its degree-generic body with the constant 3
+when the degree is 3, so that the loops over the basis unroll. Both are kept because the
+rounding of their results depends on it (the fused multiply-adds LLVM picks differ): dropping
+either moves the closed loop's numbers at the rounding level. Every other kernel loops over the
+basis with the runtime degree. The information gradients are the exact derivatives of
 the discrete RK4 solutions (forward sensitivities in the reference, a discrete adjoint here: one
 forward and one backward sweep, see :mod:`.riccati`).
 """

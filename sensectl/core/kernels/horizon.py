@@ -40,7 +40,7 @@ def horizon_nodes(
 ) -> tuple[IntArray, FloatArray, FloatArray]:
     """Samples and right-hand-side coefficients at the 2 n_steps + 1 RK4 nodes over [s_t, 1].
 
-    Returns span (n_nodes,) and B (n_nodes, 3, degree+1) of :func:`.spline.sample_basis` (for
+    Returns span (n_nodes,) and B (n_nodes, 2, degree+1) of :func:`.spline.sample_basis` (for
     the projection of the gradient on the control points) and the table ``par`` (n_nodes,
     N_PAR) of the module docstring.
     """
@@ -50,7 +50,7 @@ def horizon_nodes(
     for i in range(n_nodes):
         s[i] = s_t + half_h * i
     span = np.empty(n_nodes, np.int64)
-    B = np.empty((n_nodes, 3, spline.degree + 1))
+    B = np.empty((n_nodes, 2, spline.degree + 1))
     sample_basis(spline.knots, spline.degree, s, span, B)
     par = np.empty((n_nodes, N_PAR))
     markers = info.markers

@@ -41,9 +41,7 @@ def quadrature_terms(
     u = T^{-1} (n, chi): e = sqrt(u^T M u); U(n) = cot d + d - pi/2, d = (pi/2)(n - delta_min)
     / (delta_max - delta_min) clipped to [1e-6, pi/2], zero for n >= delta_max.
 
-    The cubic case is compiled with a constant degree, the one place where the degree is
-    specialised: the loops over the basis unroll, and the energy gradient's rounding depends on
-    it (the fused multiply-adds LLVM picks differ).
+    The cubic case is compiled with a constant degree (the package docstring, "Degree").
     """
     dE = np.zeros(2 * ctrl.shape[0])
     dU = np.zeros(2 * ctrl.shape[0])

@@ -1,4 +1,5 @@
-"""B-spline samples on grids of s, compiled: the one place where the degree is specialised.
+"""B-spline samples on grids of s, compiled, and the projection of node gradients on the control
+points.
 
 Reference: :mod:`sensectl.core.bspline` (``basis_derivatives``, ``dense_basis``); the tests
 compare. On each knot span every basis function is one polynomial, so the basis is evaluated
@@ -56,9 +57,9 @@ def sample_basis(
 ) -> None:
     """The non-zero basis functions and two derivatives at non-decreasing samples s (n,).
 
-    Writes span (n,), as ``bspline.find_span`` places each sample, and B (n, 3, degree+1) with
-    ``B[i, k, j]`` = d^k B_{span[i]-degree+j} / ds^k at s[i]. The cubic case is compiled with a
-    constant degree (see :mod:`sensectl.core.kernels`, "Degree").
+    Writes span (n,), as ``bspline.find_span`` places each sample, and B (n, K, degree+1) with
+    ``B[i, k, j]`` = d^k B_{span[i]-degree+j} / ds^k at s[i] for k < K (K = 2 or 3). The cubic
+    case is compiled with a constant degree (see :mod:`sensectl.core.kernels`, "Degree").
     """
     if degree == 3:
         _sample_basis(knots, 3, s, span, B)
@@ -72,6 +73,7 @@ def _sample_basis(
 ) -> None:
     if s.shape[0] == 0:
         return
+    second = B.shape[1] > 2
     n_last = knots.shape[0] - p - 2
     coef = np.empty((p + 1, p + 1))
     sp = find_span(knots, p, s[0])
@@ -88,7 +90,8 @@ def _sample_basis(
             b0, b1, b2 = horner(coef, j, p, t)
             B[i, 0, j] = b0
             B[i, 1, j] = b1
-            B[i, 2, j] = b2
+            if second:
+                B[i, 2, j] = b2
         span[i] = sp
 
 
