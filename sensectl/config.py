@@ -68,7 +68,15 @@ class PlannerConfig:
     step_cap: float = 0.05  # [m] max control-point displacement of the information task per update
     delta_min: float = 0.5  # regularity: |gamma'(s)| may never reach this [m]
     delta_max: float = 2.0  # regularity: the potential vanishes above this [m]
-    preplan_iterations: int = 3000  # task-law iterations from q_hat(t0) before the robot moves
+    # pre-planning from q_hat(t0) before the robot moves: "nlp" (SLSQP on the planner's own
+    # measure, the law as fallback) or "law" (preplan_iterations updates of the task law)
+    preplan: Literal["nlp", "law"] = "nlp"
+    preplan_iterations: int = 3000  # task-law iterations of the "law" pre-planner (and fallback)
+    preplan_straight_start: bool = True  # the NLP also starts from the straight guess
+    nlp_max_iterations: int = 300  # SLSQP iterations at most
+    nlp_tolerance: float = 1e-9  # SLSQP's ftol (on -log J)
+    nlp_regularity_samples: int = 200  # points of [0, 1] where |gamma'| >= delta_max is imposed
+    optimum_starts: int = 0  # multi-start NLP for the offline optimum (0: off)
     og_models_actuation_noise: bool = False  # OG's EKF uses V (True) or V = 0 (False, the paper)
     # "propagated" (eq. 7 from the filter's P^-1) | "sum" (Problem 2's literal sum)
     prediction: Literal["propagated", "sum"] = "propagated"

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.config import PlannerConfig, RunConfig
-from sensectl.core import bspline, kernels, loop_step, unicycle
+from sensectl.core import bspline, kernels, unicycle
 
 FloatArray = NDArray[np.float64]
 
@@ -315,65 +315,14 @@ def law_step(
         np.ascontiguousarray(q_hat, dtype=np.float64),
         float(problem.energy_budget - energy_spent),
         problem.packed.law,
-        *_ascent(objective, 2 * problem.n_ctrl),
+        *ascent(objective, 2 * problem.n_ctrl),
     )
     kept = (kept_coherency, kept_regularity, kept_energy)
     return LawStep(new_ctrl, o1, float(U), float(o3), objective, kept)
 
 
-def _ascent(objective: Objective | None, n: int) -> tuple[FloatArray, float, bool]:
+def ascent(objective: Objective | None, n: int) -> tuple[FloatArray, float, bool]:
     """Task 4's arguments of ``kernels.law``: (dJ/dp (n,), J, ascend); ascend only while J > 0."""
     if objective is not None and objective.value > 0.0:
         return np.ascontiguousarray(objective.gradient, dtype=np.float64), objective.value, True
     return np.zeros(n), 1.0, False
-
-
-@dataclass(frozen=True)
-class Preplan:
-    """What :func:`preplan` did: the control points and measures of every update."""
-
-    done: int  # updates with finite results (all of them unless ``diverged``)
-    diverged: bool  # update ``done + 1`` produced non-finite control points
-    ctrls: FloatArray  # (done + 1, N, 2): before each update, then after the last one
-    values: FloatArray  # (done,) task 4's J before each update (NaN for the random planner)
-    matrices: FloatArray  # (done, 3, 3) task 4's information matrix (NaN for random)
-    coherency_error: FloatArray  # (3,) what the last update saw (zeros if none ran)
-
-
-def preplan(
-    problem: PlanningProblem,
-    planner: Planner,
-    ctrl: FloatArray,
-    q_hat: FloatArray,
-    info: FloatArray,
-    iterations: int,
-) -> Preplan:
-    """``iterations`` updates of the law at s_t = 0 with nothing spent (pre-planning).
-
-    Exactly ``iterations`` calls of :func:`law_step` with ``s_t = 0`` and ``energy_spent = 0``
-    (``tests/unit/test_preplanning.py``), with the per-update Python work cut to the two
-    compiled calls. Stops at the first update whose control points are not finite.
-    """
-    q_hat = np.ascontiguousarray(q_hat, dtype=np.float64)
-    energy_left = float(problem.energy_budget)  # nothing spent before t0
-    n_ctrl = problem.n_ctrl
-    ctrls = np.empty((iterations + 1, n_ctrl, 2))
-    values = np.full(iterations, np.nan)
-    matrices = np.full((iterations, 3, 3), np.nan)
-    o1 = np.zeros(3)
-    current = np.ascontiguousarray(ctrl, dtype=np.float64)
-    ctrls[0] = current
-    law, spline, settings = kernels.law, problem.packed.spline, problem.packed.law
-    for k in range(iterations):
-        objective = planner.objective(problem, current, 0.0, info)
-        if objective is not None:
-            values[k] = objective.value
-            matrices[k] = objective.matrix
-        new, o1, *_ = law(
-            current, spline, 0.0, q_hat, energy_left, settings, *_ascent(objective, 2 * n_ctrl)
-        )
-        if not loop_step.finite(new):
-            return Preplan(k, True, ctrls[: k + 1], values[:k], matrices[:k], o1)
-        ctrls[k + 1] = new
-        current = new
-    return Preplan(iterations, False, ctrls, values, matrices, o1)

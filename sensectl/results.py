@@ -5,7 +5,7 @@ Layout (``docs/method.md``, "Results contract"; README, "Results folder")::
     DIR/manifest.json
     DIR/summary.parquet
     DIR/runs[/<point>]/<planner>/seed-<k>/{summary.json, timeseries.parquet, plan.parquet,
-                                          recording.mcap, recording.rrd}
+                                          [optimum.parquet,] recording.mcap, recording.rrd}
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ SUMMARY = "summary.parquet"
 RUN_SUMMARY = "summary.json"
 TIMESERIES = "timeseries.parquet"
 PLAN = "plan.parquet"
+OPTIMUM = "optimum.parquet"
 LOCK = ".lock"
 RUNS = "runs"
 REPORT = "report"

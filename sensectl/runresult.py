@@ -43,6 +43,12 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "coherency_max",
     "coherency_theta_max",
     "min_speed_ratio",
+    "preplan",
+    "preplan_note",
+    "preplan_value",
+    "optimum_value",
+    "preplan_gap",
+    "optimum_distinct",
     "iterations",
     "wall_s",
     "ms_per_iteration",
@@ -121,6 +127,10 @@ class RunResult:
     final_ctrl : ndarray, shape (N, 2)
         Control points at the end of the run.
     energy_budget : float
+    optimum : dict[str, ndarray] or None
+        The offline optimum's table (``optimum.parquet``: one row per start) when asked for.
+    optimum_ctrl : ndarray, shape (N, 2), or None
+        The best path known at t0 (the offline optimum's).
     """
 
     summary: dict[str, Any]
@@ -133,3 +143,5 @@ class RunResult:
     preplanned_ctrl: np.ndarray
     final_ctrl: np.ndarray
     energy_budget: float
+    optimum: dict[str, np.ndarray] | None = None
+    optimum_ctrl: np.ndarray | None = None

@@ -458,9 +458,36 @@ class PlannerSection(BaseModel):
         default=_DEFAULTS.planner.delta_max,
         description="Regularity: the potential vanishes above this |gamma'(s)| [m] "
                     "(> delta_min).")
+    preplan: Literal["nlp", "law"] = Field(
+        default=_DEFAULTS.planner.preplan,
+        description="Pre-planning from q_hat(t0) before the robot moves: 'nlp' (the planner's "
+                    "measure maximised by SLSQP under coherency, energy and regularity; the law "
+                    "as fallback) or 'law' (preplan_iterations updates of the task law). The "
+                    "random planner is always pre-planned by the law.")
     preplan_iterations: Integer = Field(
         default=_DEFAULTS.planner.preplan_iterations, ge=0,
-        description="Task-law iterations from q_hat(t0) before the robot moves (integer >= 0).")
+        description="Task-law iterations from q_hat(t0) of the 'law' pre-planner, and of the "
+                    "NLP's fallback (integer >= 0).")
+    preplan_straight_start: Flag = Field(
+        default=_DEFAULTS.planner.preplan_straight_start,
+        description="Whether the 'nlp' pre-planner also solves from the straight guess when "
+                    "the initial guess is another (the better local optimum is kept).")
+    nlp_max_iterations: Integer = Field(
+        default=_DEFAULTS.planner.nlp_max_iterations, ge=1,
+        description="Most SLSQP iterations of one NLP solve (integer >= 1).")
+    nlp_tolerance: PositiveReal = Field(
+        default=_DEFAULTS.planner.nlp_tolerance, lt=1,
+        description="SLSQP's ftol on -log J (0 < value < 1).")
+    nlp_regularity_samples: Integer = Field(
+        default=_DEFAULTS.planner.nlp_regularity_samples, ge=2,
+        description="Points of [0, 1] where the NLP imposes |gamma'(s)| >= delta_max "
+                    "(integer >= 2).")
+    optimum_starts: Integer = Field(
+        default=_DEFAULTS.planner.optimum_starts, ge=0,
+        description="Starts of the multi-start NLP that bounds the pre-plan (the offline "
+                    "optimum): the straight guess, the seed's random path and further random "
+                    "paths (integer >= 0; 0 turns it off, 1 uses the straight guess only). Not "
+                    "for the random planner.")
     og_models_actuation_noise: Flag = Field(
         default=_DEFAULTS.planner.og_models_actuation_noise,
         description="Whether OG's EKF uses V (true) or V = 0 (false, as in the paper).")

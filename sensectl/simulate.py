@@ -20,7 +20,8 @@ same linearisation: the *consistent* one (optimal gain, true V) and the *actual*
 filter's gains, true V).
 
 Random streams derive from ``SeedSequence(entropy=config.seed, spawn_key=(seed, purpose))``:
-purpose 0 the initial random path, 1 the actuation noise, 2 the measurement noise. The planner
+purpose 0 the initial random path, 1 the actuation noise, 2 the measurement noise, 3 the
+further random starts of the offline optimum (drawn only when it is asked for). The planner
 never enters the key, so every planner of a seed sees the same path guess and the same noise.
 
 Status: ``ok``, ``timeout`` (the time cap) or ``diverged`` (numerical trouble: a non-finite
@@ -44,13 +45,15 @@ from sensectl.core import ekf, kernels, loop_step
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
 from sensectl.initial_paths import random_path, straight_path
-from sensectl.planners import Planner, PlanningProblem, law_step, make_planner, preplan
+from sensectl.planners import Planner, PlanningProblem, law_step, make_planner
+from sensectl.preplanning import Preplan, preplan
+from sensectl.preplanning.optimum import Optimum, offline_optimum, starts
 from sensectl.runlog import RunLog, summary_row
 from sensectl.runresult import RunResult
 
 FloatArray = NDArray[np.float64]
 
-PURPOSE_PATH, PURPOSE_ACTUATION, PURPOSE_MEASUREMENT = 0, 1, 2
+PURPOSE_PATH, PURPOSE_ACTUATION, PURPOSE_MEASUREMENT, PURPOSE_OPTIMUM = 0, 1, 2, 3
 
 #: The plan is final once less than this fraction of the energy budget is left (the last ~0.5 s
 #: of a Table I run): the robot then finishes the frozen path on its feedforward inputs.
@@ -240,10 +243,11 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     ctrl_random = random_path(
         q_hat0, config.path, problem.knots, problem.T_inv, problem.M, rng_path
     )
+    straight = straight_path(q_hat0, config.path, problem.knots, problem.T_inv, problem.M)
     if planner == "random" or config.path.initial == "random":
         initial_ctrl = ctrl_random
     else:
-        initial_ctrl = straight_path(q_hat0, config.path, problem.knots, problem.T_inv, problem.M)
+        initial_ctrl = straight
     state = LoopState(
         t=0.0, s=0.0, k=0, q=np.asarray(config.initial.state, dtype=float),
         belief=Belief(q_hat0.copy(), P0.copy()), P_cons=P0.copy(), P_act=P0.copy(),
@@ -252,12 +256,18 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     )  # fmt: skip
     status, reason = "ok", ""
     preplanned_ctrl = initial_ctrl.copy()  # replaced when pre-planning completes
+    method, note, preplan_value, optimum = "", "", math.nan, None
     try:
-        state, reason = _preplan(loop, state, log)
+        state0 = state
+        (state, reason), pre = _preplan(loop, state, log, straight)
+        method, note = pre.method, pre.note
         if reason:
             status = "diverged"
         else:
             preplanned_ctrl = state.ctrl.copy()
+            preplan_value, optimum = _optimum(
+                loop, config, seed, straight, ctrl_random, state0, preplanned_ctrl
+            )
             _record(log, state)
             time_cap = config.simulation.time_cap
             while state.s < 1.0:
@@ -289,6 +299,14 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         updates=log.updates, wall=time.perf_counter() - wall0,
         planner_seconds=log.planner_seconds,
     )  # fmt: skip
+    summary.update(
+        preplan=method,
+        preplan_note=note,
+        preplan_value=preplan_value,
+        optimum_value=optimum.value if optimum else math.nan,
+        preplan_gap=1.0 - preplan_value / optimum.value if optimum else math.nan,
+        optimum_distinct=optimum.distinct if optimum else math.nan,
+    )
     return RunResult(
         summary=summary,
         timeseries=timeseries,
@@ -300,18 +318,20 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         preplanned_ctrl=preplanned_ctrl,
         final_ctrl=state.ctrl.copy(),
         energy_budget=problem.energy_budget,
+        optimum=optimum.table if optimum else None,
+        optimum_ctrl=optimum.ctrl.copy() if optimum else None,
     )
 
 
-def _preplan(loop: Loop, state: LoopState, log: RunLog) -> Advance:
-    """Pre-planning: the law's iterations at s = 0 before the robot moves (the belief, s and
-    the energy spent do not change meanwhile), every update recorded in ``log``."""
+def _preplan(
+    loop: Loop, state: LoopState, log: RunLog, straight: FloatArray
+) -> tuple[Advance, Preplan]:
+    """Pre-planning before the robot moves (the belief, s and the energy spent do not change
+    meanwhile), every iterate recorded in ``log``; ``straight`` is the straight guess."""
     problem = loop.problem
     tic = time.perf_counter()
-    pre = preplan(
-        problem, loop.planner, state.ctrl, state.belief.mean, ekf.information(state.belief.cov),
-        loop.config.planner.preplan_iterations,
-    )  # fmt: skip
+    info = ekf.information(state.belief.cov)
+    pre = preplan(problem, loop.planner, state.ctrl, state.belief.mean, info, straight)
     log.planner_seconds += time.perf_counter() - tic
     log.updates += pre.done + int(pre.diverged)
     energy_left = problem.energy_budget - state.energy_spent
@@ -321,8 +341,31 @@ def _preplan(loop: Loop, state: LoopState, log: RunLog) -> Advance:
             pre.matrices[k],
         )  # fmt: skip
     if pre.diverged:
-        return Advance(state, "non-finite control points")
+        return Advance(state, "non-finite control points"), pre
     if not pre.done:
-        return Advance(state)
-    ctrl = np.ascontiguousarray(pre.ctrls[pre.done])
-    return Advance(state._replace(ctrl=ctrl, coherency=pre.coherency_error))
+        return Advance(state), pre
+    return Advance(state._replace(ctrl=pre.result, coherency=pre.coherency_error)), pre
+
+
+def _optimum(
+    loop: Loop, config: RunConfig, seed: int, straight: FloatArray, ctrl_random: FloatArray,
+    state0: LoopState, preplanned: FloatArray,
+) -> tuple[float, Optimum | None]:
+    """J at t0 of the path the robot starts on, and the offline optimum when it is asked for
+    (both for planners with an information measure only)."""
+    problem, planner = loop.problem, loop.planner
+    info = ekf.information(state0.belief.cov)
+    objective = planner.objective(problem, preplanned, 0.0, info)
+    if objective is None:
+        return math.nan, None
+    count = config.planner.optimum_starts
+    if count <= 0:
+        return objective.value, None
+    rng = np.random.default_rng(
+        np.random.SeedSequence(entropy=config.seed, spawn_key=(seed, PURPOSE_OPTIMUM))
+    )
+    paths = starts(config, problem, straight, ctrl_random, rng, count)
+    optimum = offline_optimum(
+        problem, planner, state0.belief.mean, info, paths, preplanned, objective.value
+    )
+    return objective.value, optimum

@@ -13,7 +13,9 @@ For tasks i = 1..r with Jacobians J_i (k_i, n) and desired task velocities xdot_
     N_i = N_{i-1} - (J_i N_{i-1})^+ (J_i N_{i-1}),                N_0 = I,
 
 and the lowest-priority gradient g is added as ``u = u_r + N_r g``. With xdot_i = -K_i o_i this is
-the paper's eq. (14), eq. (18) and their continuation. A task whose projected Jacobian J_i N_{i-1}
+the paper's eq. (14) without its feed-forward terms (-q_hat_dot + J_s s_dot: sensectl's
+coherency task is pure feedback, ``docs/method.md``, section 5), eq. (18) and their
+continuation. A task whose projected Jacobian J_i N_{i-1}
 vanishes (an inactive potential, or a task fully determined by higher priorities) is dropped
 rather than pseudo-inverted.
 """

@@ -188,7 +188,7 @@ def _section(point: str | None, values: dict[str, Any], runs: pd.DataFrame,
     return render.Section(
         point=point, values=values, table1=_table1(ok, planners), table1_like=table1_like,
         describe=stats.describe(ok, planners), nees=stats.nees_table(ok, planners),
-        comparisons=stats.compare(ok, planners),
+        comparisons=stats.compare(ok, planners), preplanning=stats.preplanning_table(ok, planners),
     )
 
 
@@ -211,8 +211,10 @@ def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame
     for planner in planners:
         if ((runs["planner"] == planner) & (runs["seed"] == chosen)).any():
             base = res.run_path(planner, chosen, point)
+            optimum = base / results.OPTIMUM
             traces.append(figures.RunTrace(planner, chosen, _read(base / results.TIMESERIES),
-                                           _read(base / results.PLAN)))
+                                           _read(base / results.PLAN),
+                                           _read(optimum) if optimum.exists() else None))
     markers = np.asarray(_get(scenario, "markers.positions") or [], float).reshape(-1, 2)
     degree = int(_get(scenario, "path.degree") or 3)
     name = f"{FIGURES_DIR}/fig1{suffix}.png"
@@ -220,7 +222,8 @@ def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame
     refs = [render.FigureRef(
         name, f"Fig. 1{where}, seed {chosen}: trajectories per planner (true: thick black, "
               "estimate: red, initial guess: dotted, path at the start of motion: thin blue, "
-              "final B-spline: thick blue, markers: triangles); estimation errors; λmin(P⁻¹) "
+              "final B-spline: thick blue, the best local optimum at t0 where it was computed: "
+              "dashed green, markers: triangles); estimation errors; λmin(P⁻¹) "
               "over time (consistent: one line style per planner; the filter's own: dotted).")]
     ok = runs[runs["status"] == "ok"]
     for tag, metrics, what in (("fig2", ("cov_lambda_max", "cov_trace"), "consistent"),

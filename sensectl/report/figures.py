@@ -20,6 +20,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from sensectl.core.angles import wrap
 from sensectl.core.bspline import basis_matrix, clamped_uniform_knots
 from sensectl.report.stats import METRIC_LABELS, finite
 
@@ -78,6 +79,7 @@ class RunTrace:
     seed: int
     timeseries: pd.DataFrame | None
     plan: pd.DataFrame | None
+    optimum: pd.DataFrame | None = None  # optimum.parquet: one row per start of the optimum
 
 
 def control_points(row: pd.Series) -> FloatArray:
@@ -123,8 +125,14 @@ def plan_splines(plan: pd.DataFrame) -> dict[str, FloatArray]:
     return out
 
 
-def _wrap(angle: FloatArray) -> FloatArray:
-    return np.asarray(np.angle(np.exp(1j * angle)), dtype=float)
+def best_optimum(table: pd.DataFrame | None) -> FloatArray | None:
+    """Control points (N, 2) of the best start of an ``optimum.parquet`` table, or None."""
+    if table is None or table.empty or "value" not in table:
+        return None
+    values = table["value"].to_numpy(float)
+    if not np.isfinite(values).any():
+        return None
+    return control_points(table.iloc[int(np.nanargmax(values))])
 
 
 def _trajectory_panel(
@@ -142,6 +150,11 @@ def _trajectory_panel(
             c, lw, ls, label = spline_style[role]
             curve = spline_curve(ctrl, degree)
             ax.plot(curve[:, 0], curve[:, 1], color=c, lw=lw, ls=ls, label=label)
+    best = best_optimum(trace.optimum)
+    if best is not None:
+        curve = spline_curve(best, degree)
+        ax.plot(curve[:, 0], curve[:, 1], color="tab:green", lw=1.2, ls="--",
+                label="best local optimum at t0")
     ts = trace.timeseries
     if ts is not None and not ts.empty:
         ax.plot(ts["x"], ts["y"], color="black", lw=2.0, label="true trajectory")
@@ -190,7 +203,7 @@ def fig1(
             style = PLANNER_STYLES[i % len(PLANNER_STYLES)]
             t = ts["t"].to_numpy(float)
             errors = {"x": ts["x_hat"] - ts["x"], "y": ts["y_hat"] - ts["y"],
-                      "θ": _wrap((ts["theta_hat"] - ts["theta"]).to_numpy(float))}
+                      "θ": wrap((ts["theta_hat"] - ts["theta"]).to_numpy(float))}
             for comp, (name, err) in enumerate(errors.items()):
                 err_ax.plot(t, np.asarray(err, float), color=ERROR_COLORS[comp], ls=style, lw=1.0,
                             label=f"e_{name} {trace.planner}")

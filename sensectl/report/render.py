@@ -62,6 +62,7 @@ class Section:
     nees: pd.DataFrame
     comparisons: pd.DataFrame
     figures: tuple[FigureRef, ...] = ()
+    preplanning: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 @dataclass(frozen=True)
@@ -191,6 +192,23 @@ def _describe(section: Section) -> Table:
             cells.append("–" if _missing(med) else f"{num(med)} [{num(lo)}, {num(hi)}]")
         rows.append(tuple(cells))
     return Table(tuple(header), tuple(rows), "median [25 %, 75 %] over the ok runs")
+
+
+def _preplanning(section: Section) -> Table:
+    header = ("planner", "n", "pre-planner", "J at t0: pre-plan", "J at t0: optimum",
+              "gap 1 − J_pre/J_opt", "largest gap", "distinct local optima")
+    rows = []
+    for r in section.preplanning.to_dict("records"):
+        gap = ("–" if _missing(r["gap_median"]) else
+               f"{num(r['gap_median'])} [{num(r['gap_q25'])}, {num(r['gap_q75'])}]")
+        distinct = ("–" if _missing(r["distinct_median"]) else
+                    f"{num(r['distinct_median'])} [{num(r['distinct_min'])}, "
+                    f"{num(r['distinct_max'])}]")
+        rows.append((str(r["planner"]), num(r["n"]), str(r["preplanners"]),
+                     num(r["preplan_value"]), num(r["optimum_value"]), gap,
+                     num(r["gap_max"]), distinct))
+    return Table(header, tuple(rows), "medians over the ok runs; the gap as median [25 %, 75 %]; "
+                                      "distinct optima as median [min, max]")
 
 
 def _nees(section: Section) -> Table:
@@ -392,6 +410,15 @@ def _section_blocks(section: Section, level: int) -> list[Block]:
     blocks.append(_table1(section))
     blocks.append(Heading("Medians and interquartile ranges", level + 1))
     blocks.append(_describe(section))
+    if not section.preplanning.empty:
+        blocks.append(Heading("Pre-planning and the offline optimum", level + 1))
+        blocks.append(Paragraph(
+            "J = the planner's own information measure at t0 (‖P⁻¹(t_f)‖_μ predicted from "
+            "q̂(t0), P0). The pre-plan is the path the robot starts on; the optimum is the best "
+            "path known at t0: the pre-planning NLP solved from the straight guess, the seed's "
+            "random path and further random paths (optimum_starts), and the pre-plan itself. "
+            "Paths within 1 cm are one local optimum."))
+        blocks.append(_preplanning(section))
     blocks.append(Heading("NEES consistency", level + 1))
     blocks.append(_nees(section))
     blocks.append(Heading("Planner comparisons", level + 1))
@@ -550,6 +577,7 @@ def _section_json(section: Section) -> dict[str, Any]:
         "paper_table1": paper,
         "describe": section.describe,
         "nees": section.nees,
+        "preplanning": section.preplanning,
         "comparisons": section.comparisons,
         "figures": [f.path for f in section.figures],
     }

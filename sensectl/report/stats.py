@@ -24,6 +24,7 @@ Conventions (also printed in the report):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
@@ -292,6 +293,46 @@ def describe(
             row[f"{metric}_q75"] = float(q75)
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+#: Columns of :func:`preplanning_table`.
+PREPLANNING_COLUMNS = (
+    "planner", "n", "preplanners", "preplan_value", "optimum_value", "gap_median", "gap_q25",
+    "gap_q75", "gap_max", "distinct_median", "distinct_min", "distinct_max",
+)
+
+
+def preplanning_table(frame: pd.DataFrame, planners: Sequence[str]) -> pd.DataFrame:
+    """Per planner with an information measure: which pre-planner produced the runs' paths,
+    the medians of J at t0 of the pre-plan and of the offline optimum, the quartiles and maximum
+    of the gap 1 - J_preplan / J_optimum, and the spread of the number of distinct local optima.
+
+    Planners without a finite ``preplan_value`` (random) are left out; an empty table when no
+    run has one (a folder written before pre-planning was recorded).
+    """
+    rows: list[dict[str, Any]] = []
+    for planner in planners:
+        sub = frame[frame["planner"] == planner]
+        if "preplan_value" not in sub or not finite(sub["preplan_value"]).size:
+            continue
+        used = sub["preplan"].astype(str).value_counts() if "preplan" in sub else pd.Series()
+        gap = finite(sub["preplan_gap"]) if "preplan_gap" in sub else np.empty(0)
+        distinct = finite(sub["optimum_distinct"]) if "optimum_distinct" in sub else np.empty(0)
+        q25, med, q75 = np.quantile(gap, [0.25, 0.5, 0.75]) if gap.size else (np.nan,) * 3
+        rows.append({
+            "planner": planner, "n": int(len(sub)),
+            "preplanners": ", ".join(f"{k} {v}" for k, v in used.items()),
+            "preplan_value": float(np.median(finite(sub["preplan_value"]))),
+            "optimum_value": (float(np.median(finite(sub["optimum_value"])))
+                              if finite(sub.get("optimum_value", pd.Series(dtype=float))).size
+                              else math.nan),
+            "gap_median": float(med), "gap_q25": float(q25), "gap_q75": float(q75),
+            "gap_max": float(gap.max()) if gap.size else math.nan,
+            "distinct_median": float(np.median(distinct)) if distinct.size else math.nan,
+            "distinct_min": float(distinct.min()) if distinct.size else math.nan,
+            "distinct_max": float(distinct.max()) if distinct.size else math.nan,
+        })
+    return pd.DataFrame(rows, columns=list(PREPLANNING_COLUMNS))
 
 
 def nees_table(frame: pd.DataFrame, planners: Sequence[str]) -> pd.DataFrame:

@@ -101,6 +101,8 @@ def write_run(root: Path, task: Task, outcome: Outcome, *, progress: Progress) -
     if isinstance(outcome, RunResult):
         results.atomic_write_columns(path / results.TIMESERIES, outcome.timeseries)
         results.atomic_write_columns(path / results.PLAN, outcome.plan)
+        if outcome.optimum is not None:
+            results.atomic_write_columns(path / results.OPTIMUM, outcome.optimum)
         for name, data in files.items():
             results.atomic_write_bytes(path / name, data)
         row = dict(outcome.summary)

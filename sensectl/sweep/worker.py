@@ -10,6 +10,7 @@ A worker never writes files: only the parent does (:func:`sensectl.sweep.engine.
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import threading
@@ -30,12 +31,27 @@ def run_task(task: Task) -> Outcome:
     and the seed index), so they are identical for any executor and number of workers.
     """
     start = time.perf_counter()
+    single_threaded_blas()
     try:
         from sensectl.simulate import run
 
         return run(task.config, task.planner, task.seed)
     except Exception as exc:  # noqa: BLE001 - a run's failure must never fail the sweep
         return failure_row(task, f"{type(exc).__name__}: {exc}", time.perf_counter() - start)
+
+
+@functools.cache
+def single_threaded_blas() -> None:
+    """Limit BLAS/LAPACK to one thread in this worker process (once per process).
+
+    The runs are small (3 x 3 matrices, SLSQP's subproblems of ~20 variables); a sweep already
+    puts one worker on each core, and a multi-threaded OpenBLAS in each of them oversubscribes
+    the cores: SLSQP ran 4-6x slower in a 2-worker sweep (measured). Workers only: a process
+    that calls ``simulate.run`` itself keeps its own setting.
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
 
 
 def record_in_worker(

@@ -18,6 +18,7 @@ from sensectl.scenario import load_scenario
 ROOT = Path(__file__).resolve().parents[2]
 RTOL_BUDGET = 0.005  # issue: every planner spends the budget within 0.5 %
 COHERENCY_MAX = 0.25  # [m] the spline at s_t stays near the estimate after the first second
+RTOL_ENERGY_CLOSE = 1e-8  # J moves this little when the NLP's energy residual is closed
 COHERENCY_THETA_MAX = 0.5  # [rad] ... and its heading near the estimated heading
 
 
@@ -56,7 +57,11 @@ def test_every_planner_conforms(
         assert math.isfinite(s[key]) and s[key] > 0
     assert s["coherency_max"] < COHERENCY_MAX
     assert s["min_speed_ratio"] > 1.0  # |gamma'(s)| never reached the regularity threshold
-    assert s["iterations"] == len(r.plan["t"]) > quick.planner.preplan_iterations
+    assert s["iterations"] == len(r.plan["t"])
+    pre = int((r.plan["t"] == 0.0).sum())  # pre-planning rows: all at t0, then one per update
+    assert 1 <= pre < s["iterations"]
+    expected = "law" if planner == "random" else quick.planner.preplan
+    assert s["preplan"] == expected and s["preplan_note"] == ""
 
 
 def test_same_inputs_same_numbers(quick: RunConfig, runs: dict[str, simulate.RunResult]) -> None:
@@ -98,10 +103,12 @@ def test_streams_derive_from_seed_sequence_only() -> None:
 def test_optimisers_improve_their_own_prediction(
     runs: dict[str, simulate.RunResult], quick: RunConfig
 ) -> None:
-    k = quick.planner.preplan_iterations
     for planner in ("cre", "og"):
-        cost = runs[planner].plan["cost"]
-        assert cost[k - 1] > cost[0]  # pre-planning ascends the planner's own measure
+        plan = runs[planner].plan
+        cost = plan["cost"][plan["t"] == 0.0]
+        assert cost[-1] > cost[0]  # pre-planning ascends the planner's own measure
+        # ... to the path it starts on (the NLP's last iterate, closed onto the budget)
+        assert runs[planner].summary["preplan_value"] >= cost[-1] * (1.0 - RTOL_ENERGY_CLOSE)
     assert np.isnan(runs["random"].plan["cost"]).all()
 
 

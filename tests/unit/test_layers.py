@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[2] / "sensectl"
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("core", ("sensectl.core",)),
     ("models", ("sensectl.config", "sensectl.runresult", "sensectl.initial_paths",
-                "sensectl.planners")),
+                "sensectl.planners", "sensectl.preplanning")),
     ("simulation", ("sensectl.simulate", "sensectl.runlog")),
     ("orchestration", ("sensectl.scenario", "sensectl.sweep", "sensectl.results",
                        "sensectl.recording", "sensectl.report", "sensectl.forkserver",

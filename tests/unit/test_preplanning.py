@@ -1,6 +1,6 @@
-"""Pre-planning (``planners.preplan``) equals ``law_step`` called update by update.
+"""The law's pre-planning (``preplanning.law_preplan``) equals ``law_step`` update by update.
 
-``planners.preplan`` replaced, in ``simulate.run``, ``preplan_iterations`` calls of
+``law_preplan`` replaced, in ``simulate.run``, ``preplan_iterations`` calls of
 ``planners.law_step`` at s_t = 0 with nothing spent; both call the same compiled cost kernels
 and law, so the control points, costs and matrices must agree after any number of updates, for
 every planner and both CRE prediction modes.
@@ -15,7 +15,8 @@ import pytest
 
 from sensectl.config import RunConfig
 from sensectl.initial_paths import straight_path
-from sensectl.planners import PlanningProblem, law_step, make_planner, preplan
+from sensectl.planners import PlanningProblem, law_step, make_planner
+from sensectl.preplanning import law_preplan as preplan
 
 RTOL = 1e-12  # the same compiled arithmetic; only the call boundary differs
 ITERATIONS = 40

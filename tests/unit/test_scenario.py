@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import copy
+import dataclasses
 import json
 import pickle
 import tomllib
@@ -92,7 +93,12 @@ def test_shipped_scenario_writes_every_field_out(stem: str) -> None:
 def test_table1_matches_paper_and_config_defaults() -> None:
     scenario = load_scenario(SCENARIOS / "table1.toml")
     config = scenario.to_config()
-    assert config == RunConfig()  # the config.py defaults *are* Table I plus the assumptions
+    # the config.py defaults *are* Table I plus the assumptions; the scenario also asks for the
+    # offline optimum (8 starts), which the defaults leave off
+    assert config.planner.optimum_starts == 8
+    assert dataclasses.replace(
+        config, planner=dataclasses.replace(config.planner, optimum_starts=0)
+    ) == RunConfig()
     assert config.seed == 2018
     assert config.initial.state == (-10.0, 0.0, 0.0)
     assert config.initial.estimate == (-10.4, -0.5, -0.3)
