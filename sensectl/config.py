@@ -12,7 +12,9 @@ from typing import Literal
 
 #: The planners a scenario may name (the registry ``planners.PLANNERS`` has the same keys; kept
 #: here so that validating a scenario does not import the compiled planners).
-PLANNER_NAMES = ("cre", "og", "random")
+PLANNER_NAMES = ("cre", "cg", "og", "random")
+#: The paper's three, what a scenario runs when it names none.
+DEFAULT_PLANNERS = ("cre", "og", "random")
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,7 @@ class PlannerConfig:
     nlp_regularity_samples: int = 200  # points of [0, 1] where |gamma'| >= delta_max is imposed
     optimum_starts: int = 0  # multi-start NLP for the offline optimum (0: off)
     og_models_actuation_noise: bool = False  # OG's EKF uses V (True) or V = 0 (False, the paper)
+    replan: bool = True  # re-plan online (the paper); False executes the pre-planned path
     # "propagated" (eq. 7 from the filter's P^-1) | "sum" (Problem 2's literal sum)
     prediction: Literal["propagated", "sum"] = "propagated"
 

@@ -46,6 +46,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from sensectl.config import (
+    DEFAULT_PLANNERS,
     PLANNER_NAMES,
     InitialConfig,
     PathConfig,
@@ -261,6 +262,7 @@ def _exact_length(n: int) -> BeforeValidator:
 Vec2 = Annotated[tuple[Real, Real], _exact_length(2)]
 Vec3 = Annotated[tuple[Real, Real, Real], _exact_length(3)]
 PositiveVec2 = Annotated[tuple[PositiveReal, PositiveReal], _exact_length(2)]
+NonNegativeVec2 = Annotated[tuple[NonNegativeReal, NonNegativeReal], _exact_length(2)]
 PositiveVec3 = Annotated[tuple[PositiveReal, PositiveReal, PositiveReal], _exact_length(3)]
 
 _SECTION_CONFIG = ConfigDict(extra="forbid", frozen=True)
@@ -328,15 +330,16 @@ class MarkersSection(BaseModel):
 class ActuationSection(BaseModel):
     """``[actuation]``: noise on the wheel speeds (omega_R, omega_L).
 
-    V = scale * diag(noise) [rad^2/s], a continuous-time intensity; it must be positive
-    definite, so every entry is > 0 (OG's filter ignores V by the planner's choice, not here).
+    V = scale * diag(noise) [rad^2/s], a continuous-time intensity, positive semi-definite:
+    an entry may be 0 (no noise on that wheel; V = 0 makes the robot noise-free, and then CG's
+    and CRE's predictions coincide). OG's filter ignores V by the planner's choice, not here.
     """
 
     model_config = _SECTION_CONFIG
 
-    noise: PositiveVec2 = Field(
+    noise: NonNegativeVec2 = Field(
         default=_DEFAULTS.sensing.actuation_noise,
-        description="Diagonal of V before scaling, on (omega_R, omega_L) [rad^2/s] (> 0). "
+        description="Diagonal of V before scaling, on (omega_R, omega_L) [rad^2/s] (>= 0). "
                     "Table I: V = 0.9 I.")
     scale: PositiveReal = Field(
         default=1.0,
@@ -488,6 +491,12 @@ class PlannerSection(BaseModel):
                     "optimum): the straight guess, the seed's random path and further random "
                     "paths (integer >= 0; 0 turns it off, 1 uses the straight guess only). Not "
                     "for the random planner.")
+    replan: Flag = Field(
+        default=_DEFAULTS.planner.replan,
+        description="Re-plan online (true, the paper: the task law every period) or execute "
+                    "the pre-planned path open loop on the plan (false; the EKF still runs). "
+                    "For the random planner, false follows the seed's random path as drawn and "
+                    "scaled, without the law.")
     og_models_actuation_noise: Flag = Field(
         default=_DEFAULTS.planner.og_models_actuation_noise,
         description="Whether OG's EKF uses V (true) or V = 0 (false, as in the paper).")
@@ -593,8 +602,9 @@ class Scenario(BaseModel):
         default=1, ge=1,
         description="Number of seed indices 0 .. seeds-1 a sweep runs (integer >= 1).")
     planners: Annotated[list[Annotated[str, Strict()]], Field(min_length=1)] = Field(
-        default_factory=lambda: list(PLANNER_NAMES),
-        description=f"Planners to run, no duplicates; a non-empty subset of {list(PLANNER_NAMES)}.",
+        default_factory=lambda: list(DEFAULT_PLANNERS),
+        description=f"Planners to run, no duplicates; a non-empty subset of {list(PLANNER_NAMES)} "
+                    f"(default: the paper's {list(DEFAULT_PLANNERS)}).",
         json_schema_extra={"items": {"type": "string", "enum": list(PLANNER_NAMES)},
                            "uniqueItems": True})
     robot: RobotSection = Field(

@@ -8,7 +8,8 @@ Per simulation step of length dt (the last one shortened so that the path ends e
 4. the markers measure squared distances with noise N(0, R/h); the EKF updates;
 5. s advances by the timing law ds/dt = v / |gamma'(s)| (midpoint rule);
 6. every planner period the control points move one step of the task law (``planners.law_step``),
-   until less than ``FINAL_PLAN_FRACTION`` of the budget is left (the plan is then final).
+   until less than ``FINAL_PLAN_FRACTION`` of the budget is left (the plan is then final); with
+   ``[planner] replan = false`` never (the pre-planned path is executed open loop on the plan).
 
 Items 1-5 are one compiled call, :func:`sensectl.core.loop_step.step`. The loop's state between
 two steps is a :class:`LoopState`; :func:`advance` takes one and returns the next; the
@@ -40,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from sensectl.config import RunConfig
+from sensectl.config import PLANNER_NAMES, RunConfig
 from sensectl.core import ekf, kernels, loop_step
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
@@ -75,7 +76,7 @@ def warm_up() -> None:
         planner=replace(config.planner, preplan_iterations=1),
         simulation=replace(config.simulation, time_cap=0.03),
     )
-    for planner in ("cre", "og", "random"):
+    for planner in PLANNER_NAMES:
         run(tiny, planner, 0)
 
 
@@ -111,9 +112,19 @@ class Loop:
             planner=plan_obj,
             V_filter=V_filter,
             R_chol=np.asarray(np.linalg.cholesky(problem.R), dtype=np.float64),
-            V_chol=np.asarray(np.linalg.cholesky(problem.V), dtype=np.float64),
+            V_chol=_factor(problem.V),
             steps_per_update=max(1, int(round(cfg.period / config.simulation.dt))),
         )
+
+
+def _factor(V: FloatArray) -> FloatArray:
+    """A factor F with F F^T = V (2, 2): the lower Cholesky factor when V is positive definite,
+    else from V's eigen-decomposition (V positive semi-definite, e.g. noise-free wheels)."""
+    try:
+        return np.asarray(np.linalg.cholesky(V), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        lam, vec = np.linalg.eigh(V)
+        return np.asarray(vec * np.sqrt(np.clip(lam, 0.0, None)), dtype=np.float64)
 
 
 class LoopState(NamedTuple):
@@ -187,7 +198,8 @@ def advance(
         return Advance(moved, f"non-finite state or covariance at t = {moved.t:.3f} s")
     budget = problem.energy_budget
     final = budget - moved.energy_spent <= FINAL_PLAN_FRACTION * budget
-    if moved.s < 1.0 and moved.k % loop.steps_per_update == 0 and not final:
+    replan = loop.config.planner.replan
+    if replan and moved.s < 1.0 and moved.k % loop.steps_per_update == 0 and not final:
         return _replan(loop, moved, log)
     q_gamma, _ = kernels.coherency(moved.ctrl, problem.knots, problem.degree, moved.s)
     coherency = q_gamma - moved.belief.mean
@@ -331,6 +343,11 @@ def _preplan(
     problem = loop.problem
     tic = time.perf_counter()
     info = ekf.information(state.belief.cov)
+    if not loop.config.planner.replan and loop.planner.objective(
+        problem, state.ctrl, 0.0, info
+    ) is None:  # without re-planning, a planner without a measure follows its guess as drawn
+        return Advance(state), Preplan(0, False, state.ctrl[None], np.empty(0),
+                                       np.empty((0, 3, 3)), np.zeros(3), method="none")
     pre = preplan(problem, loop.planner, state.ctrl, state.belief.mean, info, straight)
     log.planner_seconds += time.perf_counter() - tic
     log.updates += pre.done + int(pre.diverged)

@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 from pydantic import BaseModel
 
-from sensectl.config import PLANNER_NAMES, RunConfig
+from sensectl.config import DEFAULT_PLANNERS, PLANNER_NAMES, RunConfig
 from sensectl.scenario import (
     Scenario,
     ScenarioError,
@@ -157,7 +157,7 @@ def test_defaults_equal_config_dataclass_defaults() -> None:
     scenario = parse_scenario({"name": "defaults"})
     assert scenario.to_config() == RunConfig()
     assert scenario.seeds == 1
-    assert scenario.planners == list(PLANNER_NAMES)
+    assert scenario.planners == list(DEFAULT_PLANNERS)  # the paper's three
     assert scenario.sweep == {}
 
 
@@ -289,7 +289,7 @@ MISTAKES: list[tuple[str, str | dict[str, Any], Any, list[str]]] = [
      ["initial.state[1]: must be finite, got nan"]),
     ("negative-noise", "markers.noise", [0.9, -0.9], ["markers.noise[1]: must be > 0"]),
     ("negative-actuation-noise", "actuation.noise", [-1, 0.9],
-     ["actuation.noise[0]: must be > 0"]),
+     ["actuation.noise[0]: must be >= 0"]),
     ("zero-covariance", "initial.covariance", [0.16, 0, 0.16],
      ["initial.covariance[1]: must be > 0"]),
     ("short-list", "initial.state", [-10.0, 0.0], ["initial.state: expected 3 values, got 2"]),
@@ -337,7 +337,7 @@ MISTAKES: list[tuple[str, str | dict[str, Any], Any, list[str]]] = [
     ("negative-seed", "seed", -1, ["seed: must be >= 0"]),
     ("zero-seeds", "seeds", 0, ["seeds: must be >= 1"]),
     ("unknown-planner", "planners", ["cre", "ekf"],
-     ["planners[1]: unknown planner 'ekf' (known: 'cre', 'og', 'random')"]),
+     ["planners[1]: unknown planner 'ekf' (known: 'cre', 'cg', 'og', 'random')"]),
     ("duplicate-planner", "planners", ["og", "cre", "og"], ["planners[2]: duplicate planner 'og'"]),
     ("no-planners", "planners", [], ["planners: must not be empty"]),
     ("name-with-space", "name", "table 1",

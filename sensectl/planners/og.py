@@ -1,0 +1,32 @@
+"""OG (ICRA 2017, the paper's baseline): the Schatten norm of the filter's information plus
+the observability Gramian of the future measurements (eqs. 3-4)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.config import PlannerConfig
+from sensectl.core import kernels
+from sensectl.planners.base import Objective
+from sensectl.planners.problem import PlanningProblem
+
+FloatArray = NDArray[np.float64]
+
+
+class OGPlanner:
+    """Schatten norm of the filter information plus the observability Gramian (eqs. 3-4, 9)."""
+
+    name = "og"
+
+    def filter_models_actuation_noise(self, cfg: PlannerConfig) -> bool:
+        return cfg.og_models_actuation_noise
+
+    def objective(
+        self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
+    ) -> Objective:
+        value, grad, matrix = kernels.og_cost_grad(
+            np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t), info,
+            problem.packed.information,
+        )
+        return Objective(float(value), grad, matrix)

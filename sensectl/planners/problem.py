@@ -1,0 +1,160 @@
+"""The planning problem of one run: its matrices and the specs the compiled kernels read."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.config import PlannerConfig, RunConfig
+from sensectl.core import bspline, kernels, unicycle
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PlanningProblem:
+    """The fixed data of one run's planning problem (built once from a :class:`RunConfig`).
+
+    ``spline``, ``information`` and ``law`` are what the compiled kernels read
+    (:mod:`sensectl.core.kernels.specs`); ``packed`` holds them as the plain tuples the kernels
+    are called with (cheaper to dispatch than NamedTuples).
+    """
+
+    spline: kernels.SplineSpec
+    information: kernels.InformationSpec
+    law: kernels.LawSettings
+    n_ctrl: int
+    R: FloatArray  # (m, m) measurement-noise intensity
+    V: FloatArray  # (2, 2) actuation-noise intensity
+    T: FloatArray  # (2, 2) wheel matrix
+    nodes_per_span: int
+    cfg: PlannerConfig
+    packed: PackedSpecs
+
+    @property
+    def knots(self) -> FloatArray:
+        return self.spline.knots
+
+    @property
+    def degree(self) -> int:
+        return self.spline.degree
+
+    @property
+    def markers(self) -> FloatArray:  # (m, 2)
+        return self.information.markers
+
+    @property
+    def R_inv(self) -> FloatArray:
+        return self.information.R_inv
+
+    @property
+    def W(self) -> FloatArray:  # T V T^T
+        return self.information.W
+
+    @property
+    def speed(self) -> float:
+        return self.information.speed
+
+    @property
+    def T_inv(self) -> FloatArray:
+        return self.law.T_inv
+
+    @property
+    def M(self) -> FloatArray:  # (2, 2) energy weight
+        return self.law.M
+
+    @property
+    def energy_budget(self) -> float:
+        return self.law.energy_budget
+
+    @staticmethod
+    def from_config(config: RunConfig) -> PlanningProblem:
+        """The problem of a run configuration: R = diag, V = diag, M = diag, T from r and b."""
+        path = config.path
+        return PlanningProblem.assemble(
+            n_ctrl=path.control_points,
+            degree=path.degree,
+            markers=np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2),
+            R=np.diag(np.asarray(config.sensing.measurement_noise, dtype=float)),
+            V=np.diag(np.asarray(config.sensing.actuation_noise, dtype=float)),
+            T=unicycle.wheel_matrix(config.robot.wheel_radius, config.robot.wheel_base),
+            M=np.diag(np.asarray(path.energy_weight, dtype=float)),
+            speed=float(config.robot.speed),
+            energy_budget=float(path.energy),
+            cfg=config.planner,
+        )
+
+    @staticmethod
+    def assemble(
+        *,
+        n_ctrl: int,
+        degree: int,
+        markers: FloatArray,
+        R: FloatArray,
+        V: FloatArray,
+        T: FloatArray,
+        M: FloatArray,
+        speed: float,
+        energy_budget: float,
+        cfg: PlannerConfig,
+    ) -> PlanningProblem:
+        """The problem from its matrices (any symmetric positive-definite R, V and M).
+
+        markers (m, 2); R (m, m); V (2, 2); T (2, 2) the wheel matrix; M (2, 2) the energy
+        weight; the clamped uniform knots of ``n_ctrl`` control points of ``degree``.
+        """
+        knots = bspline.clamped_uniform_knots(n_ctrl, degree)
+        nodes_per_span = max(4, -(-cfg.quadrature_nodes // (n_ctrl - degree)))
+        gl_x, gl_w = kernels.gauss_legendre(nodes_per_span)
+        spline = kernels.SplineSpec(knots, degree)
+        information = kernels.InformationSpec(
+            markers=markers,
+            R_inv=np.asarray(np.linalg.solve(R, np.eye(R.shape[0])), dtype=np.float64),
+            W=T @ V @ T.T,
+            speed=float(speed),
+            n_steps=cfg.horizon_steps,
+            mu=float(cfg.schatten_mu),
+        )
+        law = kernels.LawSettings(
+            T_inv=np.asarray(np.linalg.solve(T, np.eye(2)), dtype=np.float64),
+            M=M,
+            gl_x=gl_x,
+            gl_w=gl_w,
+            energy_budget=float(energy_budget),
+            **{name: float(getattr(cfg, name)) for name in _LAW_PLANNER_FIELDS},
+        )
+        return PlanningProblem(
+            spline=spline,
+            information=information,
+            law=law,
+            n_ctrl=n_ctrl,
+            R=R,
+            V=V,
+            T=T,
+            nodes_per_span=nodes_per_span,
+            cfg=cfg,
+            packed=PackedSpecs(
+                tuple(spline), tuple(information), tuple(law),
+                tuple(information._replace(W=np.zeros((2, 2)))),
+            ),
+        )
+
+
+@dataclass(frozen=True)
+class PackedSpecs:
+    """The specs of a :class:`PlanningProblem` as plain tuples, as the kernels are called."""
+
+    spline: tuple[Any, ...]
+    information: tuple[Any, ...]
+    law: tuple[Any, ...]
+    #: ``information`` with W = 0: eq. (7) without process noise (the constructibility Gramian)
+    noiseless_information: tuple[Any, ...]
+
+
+#: Fields of :class:`~sensectl.core.kernels.LawSettings` taken by name from PlannerConfig.
+_LAW_PLANNER_FIELDS = tuple(
+    name for name in kernels.LawSettings._fields if name in PlannerConfig.__dataclass_fields__
+)

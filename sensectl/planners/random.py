@@ -1,0 +1,26 @@
+"""The random planner: no information task (the seed's random path kept coherent, regular
+and on budget by the same law)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.config import PlannerConfig
+from sensectl.planners.problem import PlanningProblem
+
+FloatArray = NDArray[np.float64]
+
+
+class RandomPlanner:
+    """No information task: the seed's random path kept coherent, regular and on budget."""
+
+    name = "random"
+
+    def filter_models_actuation_noise(self, cfg: PlannerConfig) -> bool:
+        return True
+
+    def objective(
+        self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
+    ) -> None:
+        return None
