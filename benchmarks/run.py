@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 from sensectl import simulate  # noqa: E402
 from sensectl.config import RunConfig  # noqa: E402
 from sensectl.core import information, kernels  # noqa: E402
-from sensectl.initial_paths import straight_path  # noqa: E402
+from sensectl.initial_paths import random_path, straight_path  # noqa: E402
 from sensectl.planners import PlanningProblem, law_step, make_planner  # noqa: E402
 
 Figures = dict[str, Any]
@@ -105,6 +105,10 @@ def kernel_figures(quick: bool) -> Figures:
     spline, spec = problem.packed.spline, problem.packed.information  # as the planners call them
     cre = per_call(lambda: kernels.cre_cost_grad(ctrl, spline, 0.0, info, zero, spec), 10, batches)
     og = per_call(lambda: kernels.og_cost_grad(ctrl, spline, 0.0, info, spec), 10, batches)
+    noiseless = problem.packed.noiseless_information  # the cg planner's prediction (W = 0)
+    cg = per_call(
+        lambda: kernels.cre_cost_grad(ctrl, spline, 0.0, info, zero, noiseless), 10, batches
+    )
     model = information.PathModel(problem.markers, problem.R_inv, problem.W, problem.speed)
 
     def reference() -> None:
@@ -126,6 +130,7 @@ def kernel_figures(quick: bool) -> Figures:
         "horizon_steps": cfg.horizon_steps,
         "cre_cost_grad_ms": 1e3 * cre,
         "og_cost_grad_ms": 1e3 * og,
+        "cg_cost_grad_ms": 1e3 * cg,
         "reference_cre_cost_grad_ms": 1e3 * ref,
         "cre_speedup_vs_reference": ref / cre,
         "planner_iteration_ms": 1e3 * iteration["cre"],
@@ -186,6 +191,43 @@ def run_figures(quick: bool) -> tuple[Figures, Any]:
     }, result
 
 
+def preplan_figures(quick: bool) -> Figures:
+    """The default pre-planner (the NLP) on Table I for CRE (one solve: the initial guess is the
+    straight one), and the offline optimum with 8 starts (seed 0's random paths)."""
+    from sensectl.preplanning import preplan
+    from sensectl.preplanning.optimum import offline_optimum, starts
+
+    config = RunConfig()
+    problem = PlanningProblem.from_config(config)
+    planner = make_planner("cre")
+    q_hat = np.asarray(config.initial.estimate, dtype=float)
+    info = np.linalg.inv(np.diag(np.asarray(config.initial.covariance, dtype=float)))
+    straight = straight_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M)
+    seed_path = random_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M,
+                            simulate.streams(config.seed, 0)[0])
+    pre = preplan(problem, planner, straight, q_hat, info, straight)  # warm
+    value = planner.objective(problem, pre.result, 0.0, info)
+    assert value is not None
+    best_pre = best_opt = float("inf")
+    for _ in range(2 if quick else 5):
+        t0 = time.perf_counter()
+        pre = preplan(problem, planner, straight, q_hat, info, straight)
+        best_pre = min(best_pre, time.perf_counter() - t0)
+        rng = np.random.default_rng(np.random.SeedSequence(entropy=config.seed,
+                                                           spawn_key=(0, 3)))
+        paths = starts(config, problem, straight, seed_path, rng, 8)
+        t0 = time.perf_counter()
+        opt = offline_optimum(problem, planner, q_hat, info, paths, pre.result, value.value)
+        best_opt = min(best_opt, time.perf_counter() - t0)
+    return {
+        "preplan_ms": 1e3 * best_pre,
+        "preplan_value": value.value,
+        "optimum_ms": 1e3 * best_opt,
+        "optimum_value": opt.value,
+        "optimum_distinct": opt.distinct,
+    }
+
+
 def record_figures(result: Any, run_s: float) -> Figures:
     try:
         from sensectl.recording import write_recordings
@@ -223,12 +265,20 @@ def _sweep_seconds(n_seeds: int, jobs: int) -> float:
     return elapsed
 
 
-def _cli_sweep_seconds(n_seeds: int, jobs: int, record: bool = False) -> float:
+def _cli_sweep_seconds(
+    n_seeds: int, jobs: int, record: bool = False, optimum: bool = True
+) -> float:
     """``sensectl sweep scenarios/fig2.toml`` as a user runs it, in a fresh process: interpreter
-    start, imports, fork server, JIT cache loading and writing the results all included."""
+    start, imports, fork server, JIT cache loading and writing the results all included.
+    ``optimum=False``: the same scenario with ``optimum_starts = 0``."""
     with tempfile.TemporaryDirectory(prefix="sensectl-cli-") as tmp:
+        scenario = ROOT / "scenarios" / "fig2.toml"
+        if not optimum:
+            text = scenario.read_text().replace("optimum_starts = 8 ", "optimum_starts = 0 ")
+            scenario = Path(tmp) / "fig2.toml"
+            scenario.write_text(text)
         cmd = [
-            sys.executable, "-m", "sensectl.cli", "sweep", "scenarios/fig2.toml",
+            sys.executable, "-m", "sensectl.cli", "sweep", str(scenario),
             "--seeds", str(n_seeds), "--jobs", str(jobs), "--quiet",
             "--out", str(Path(tmp) / "fig2"), *([] if record else ["--no-record"]),
         ]  # fmt: skip
@@ -253,6 +303,9 @@ def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
     if not quick:
         figures["fig2_sweep_s"] = min(_cli_sweep_seconds(40, 2) for _ in range(2))
         figures["fig2_sweep_recorded_s"] = _cli_sweep_seconds(40, 2, record=True)
+        figures["fig2_sweep_no_optimum_recorded_s"] = _cli_sweep_seconds(
+            40, 2, record=True, optimum=False
+        )
     seeds = n_seeds or (4 if quick else 20)
     _sweep_seconds(1, 2)  # starts the fork server (untimed)
     one = two = float("inf")
@@ -370,6 +423,7 @@ def main(argv: list[str] | None = None) -> int:
 
     figures: Figures = machine()
     figures.update(kernel_figures(args.quick))
+    figures.update(preplan_figures(args.quick))
     if not args.no_jit:
         figures.update(jit_figures())
     run, result = run_figures(args.quick)
