@@ -13,6 +13,9 @@ from typing import Literal
 #: The planners a scenario may name (the registry ``planners.PLANNERS`` has the same keys; kept
 #: here so that validating a scenario does not import the compiled planners).
 PLANNER_NAMES = ("cre", "cg", "og", "random")
+#: The sensor models a marker may have (``sensectl.core.sensors.NAMES``, kept here so that
+#: validating a scenario does not import the compiled core; a test keeps the two equal).
+SENSOR_MODELS = ("squared_range", "range", "bearing", "relative_bearing")
 #: The paper's three, what a scenario runs when it names none.
 DEFAULT_PLANNERS = ("cre", "og", "random")
 
@@ -28,13 +31,16 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class SensingConfig:
-    """Markers measuring squared distances (eq. 20) and the two noise intensities.
+    """The markers, how each is measured, and the two noise intensities.
 
-    ``measurement_noise`` is the diagonal of R (one continuous-time intensity per marker,
-    [m^4 s]); ``actuation_noise`` the diagonal of V on (omega_R, omega_L) [rad^2/s].
+    ``models`` names each marker's sensor model (``sensectl.core.sensors.NAMES``; the paper's
+    is the squared distance, eq. 20); ``measurement_noise`` is the diagonal of R (one
+    continuous-time intensity per marker, in its model's units: m^4 s for a squared range);
+    ``actuation_noise`` the diagonal of V on (omega_R, omega_L) [rad^2/s].
     """
 
     markers: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, -1.0))
+    models: tuple[str, ...] = ("squared_range", "squared_range")
     measurement_noise: tuple[float, ...] = (0.9, 0.9)
     actuation_noise: tuple[float, float] = (0.9, 0.9)
 

@@ -289,11 +289,14 @@ class RobotSection(BaseModel):
 
 
 class MarkersSection(BaseModel):
-    """``[markers]``: fixed markers measured by squared distance (eq. 20).
+    """``[markers]``: fixed markers and how each is measured.
 
-    Marker j at (x_j, y_j) [m] gives z_j = (x - x_j)^2 + (y - y_j)^2 + nu_j; the measurement
-    noise intensity is R = scale * diag(noise) [m^4 s] (continuous time: a step of dt draws
-    covariance R / dt).
+    Marker j at (x_j, y_j) [m] gives z_j = h(q; m_j) + nu_j with the marker's sensor model:
+    ``squared_range`` (x - x_j)^2 + (y - y_j)^2 (eq. 20, the paper's), ``range`` the distance,
+    ``bearing`` the world-frame azimuth atan2(y_j - y, x_j - x), ``relative_bearing`` that
+    azimuth minus theta (in the robot's frame). The measurement noise intensity is
+    R = scale * diag(noise) (continuous time: a step of dt draws covariance R / dt), each entry
+    in its model's units: m^4 s (squared range), m^2 s (range), rad^2 s (bearings).
     """
 
     model_config = _SECTION_CONFIG
@@ -302,14 +305,27 @@ class MarkersSection(BaseModel):
         default=_DEFAULTS.sensing.markers,
         description="Marker positions [[x, y], ...] [m]; at least one, no two coinciding. The "
                     "paper puts two at (0, +d) and (0, -d) without giving d; d = 1 m assumed.")
+    model: Literal["squared_range", "range", "bearing", "relative_bearing"] = Field(
+        default="squared_range",
+        description="Sensor model of every marker: 'squared_range' (the paper's, eq. 20; R in "
+                    "m^4 s), 'range' (m^2 s), 'bearing' (world-frame azimuth, rad^2 s) or "
+                    "'relative_bearing' (azimuth in the robot's frame, rad^2 s).")
+    models: tuple[Literal["squared_range", "range", "bearing", "relative_bearing"], ...] = Field(
+        default=(),
+        description="Per-marker sensor models, one per position (mixed suites); empty: every "
+                    "marker has `model`.")
     noise: Annotated[tuple[PositiveReal, ...], Field(min_length=1)] = Field(
         default=_DEFAULTS.sensing.measurement_noise,
-        description="Diagonal of R before scaling, one intensity per marker [m^4 s] (> 0). "
-                    "Table I: R = 0.9 I.")
+        description="Diagonal of R before scaling, one intensity per marker (> 0), in its "
+                    "model's units (m^4 s for a squared range). Table I: R = 0.9 I.")
     scale: PositiveReal = Field(
         default=1.0,
         description="Factor multiplying every entry of noise (> 0, dimensionless): "
                     "R = scale * diag(noise). Handy to sweep.")
+
+    def resolved_models(self) -> tuple[str, ...]:
+        """Each marker's model: ``models``, or ``model`` for every marker."""
+        return tuple(self.models) if self.models else (self.model,) * len(self.positions)
 
     @model_validator(mode="after")
     def _check_markers(self) -> Self:
@@ -317,6 +333,9 @@ class MarkersSection(BaseModel):
         if len(self.noise) != len(self.positions):
             problems.append((("noise",), f"expected {len(self.positions)} values (one per "
                                          f"marker), got {len(self.noise)}"))
+        if self.models and len(self.models) != len(self.positions):
+            problems.append((("models",), f"expected {len(self.positions)} values (one per "
+                                          f"marker) or none, got {len(self.models)}"))
         for i, j in itertools.combinations(range(len(self.positions)), 2):
             (xi, yi), (xj, yj) = self.positions[i], self.positions[j]
             if math.hypot(xi - xj, yi - yj) < MARKER_MIN_DISTANCE:
@@ -422,9 +441,12 @@ class PlannerSection(BaseModel):
     model_config = _SECTION_CONFIG
 
     schatten_mu: Real = Field(
-        default=_DEFAULTS.planner.schatten_mu, lt=-1,
-        description="Schatten exponent mu of eq. (9) (< -1; the paper asks mu << -1, so that "
-                    "the norm approximates lambda_min). Not stated; -10 assumed.")
+        default=_DEFAULTS.planner.schatten_mu, le=0,
+        description="The information criterion, Kiefer's phi_p family through the Schatten "
+                    "exponent mu of eq. (9) (<= 0): ||P^-1||_mu = (sum lambda_i^mu)^(1/mu). "
+                    "mu -> -inf is E-optimal (lambda_min; the paper asks mu << -1), mu = -1 "
+                    "A-optimal (1 / tr P), mu = 0 D-optimal (det(P^-1)^(1/3), the geometric "
+                    "mean of the eigenvalues). Not stated; -10 assumed.")
     period: PositiveReal = Field(
         default=_DEFAULTS.planner.period,
         description="Time between planner updates [s] (> 0, an integer multiple of "
@@ -734,6 +756,7 @@ class Scenario(BaseModel):
             seed=self.seed,
             sensing=SensingConfig(
                 markers=tuple((x, y) for x, y in m.positions),
+                models=m.resolved_models(),
                 measurement_noise=tuple(m.scale * n for n in m.noise),
                 actuation_noise=(a.scale * a.noise[0], a.scale * a.noise[1])),
             **{name: _copy_section(getattr(self, name), config_type)

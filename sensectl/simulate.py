@@ -167,7 +167,8 @@ def advance(
     ) = loop_step.step(
         state.ctrl, problem.knots, problem.degree, state.s, problem.speed,
         loop.config.simulation.dt, problem.T, problem.T_inv, problem.M, problem.markers,
-        problem.R, loop.R_chol, problem.V, loop.V_chol, loop.V_filter,
+        problem.information.models, problem.R, loop.R_chol, problem.V, loop.V_chol,
+        loop.V_filter,
         state.q, state.belief.mean, state.belief.cov, state.P_cons, state.P_act, xi_w, xi_z,
     )  # fmt: skip
     min_speed = min(state.min_speed, speed_s)
@@ -175,6 +176,12 @@ def advance(
         return Advance(
             state._replace(min_speed=min_speed),
             f"singular path: |gamma'(s)| = {speed_s:.3g} at s = {state.s:.4f}",
+        )
+    if code == loop_step.SINGULAR_MEASUREMENT:
+        return Advance(
+            state._replace(min_speed=min_speed),
+            f"singular measurement at t = {state.t:.3f} s: the robot or its estimate at a "
+            "marker it ranges or takes the bearing of",
         )
     if code == loop_step.NOT_POSITIVE_DEFINITE:
         return Advance(

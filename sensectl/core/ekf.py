@@ -14,6 +14,7 @@ The closed loop runs the same algebra compiled, in one call per step
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -99,14 +100,16 @@ def predict(
 
 
 def update(
-    belief: Belief, z: FloatArray, markers: FloatArray, R: FloatArray
+    belief: Belief, z: FloatArray, markers: FloatArray, R: FloatArray,
+    models: Sequence[int] | None = None,
 ) -> tuple[Belief, FloatArray, FloatArray]:
-    """Measurement update with squared distances ``z`` (m,) of covariance ``R`` (m, m).
+    """Measurement update with measurements ``z`` (m,) of covariance ``R`` (m, m) of the
+    markers' ``models`` (None: squared distances); angle innovations are wrapped.
 
     Returns the new belief (heading wrapped), the measurement Jacobian H (m, 3) and the gain K.
     """
-    H = mk.jacobian_H(belief.mean, markers)
-    new, K = correct(belief, z - mk.measure(belief.mean, markers), H, R)
+    H = mk.jacobian_H(belief.mean, markers, models)
+    new, K = correct(belief, mk.innovation(z, belief.mean, markers, models), H, R)
     mean = new.mean.copy()
     mean[2] = float(wrap(mean[2]))
     return Belief(mean, new.cov), H, K

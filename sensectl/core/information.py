@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sensectl.core import bspline
+from sensectl.core import bspline, sensors
 
 FloatArray = NDArray[np.float64]
 
@@ -42,12 +42,19 @@ class PathModel:
     R_inv : (m, m) inverse measurement-noise intensity.
     W : (2, 2) T V T^T, the actuation-noise intensity on (v, omega).
     speed : constant forward speed v.
+    models : (m,) each marker's sensor model (codes of ``sensectl.core.sensors.NAMES``);
+        None: every marker a squared range (the paper's).
     """
 
     markers: FloatArray
     R_inv: FloatArray
     W: FloatArray
     speed: float
+    models: tuple[int, ...] | None = None
+
+    @property
+    def codes(self) -> tuple[int, ...]:
+        return self.models if self.models is not None else (0,) * self.markers.shape[0]
 
 
 # --------------------------------------------------------------------------------------------
@@ -93,24 +100,30 @@ def _a_s(gd: FloatArray) -> FloatArray:
     return A
 
 
-def measurement_information(g: FloatArray, model: PathModel) -> FloatArray:
-    """H^T R^{-1} H at position g (2,), shape (3, 3)."""
-    D = g[None, :] - model.markers
-    out = np.zeros((3, 3))
-    out[:2, :2] = 4.0 * D.T @ model.R_inv @ D
-    return out
+def _pose(g: FloatArray, gd: FloatArray) -> FloatArray:
+    return np.array([g[0], g[1], np.arctan2(gd[1], gd[0])])
 
 
-def _measurement_information_dot(g: FloatArray, gdot: FloatArray, model: PathModel) -> FloatArray:
-    """d(H^T R^{-1} H)/dp for tangents gdot (P, 2), shape (P, 3, 3)."""
-    D = g[None, :] - model.markers  # (m, 2)
-    ones = np.ones(model.markers.shape[0])
-    # D_dot = 1 gdot^T  -> D_dot^T R^-1 D = gdot (1^T R^-1 D)
-    w = ones @ model.R_inv @ D  # (2,)
-    M = np.einsum("pi,j->pij", gdot, w)
-    out = np.zeros((gdot.shape[0], 3, 3))
-    out[:, :2, :2] = 4.0 * (M + np.transpose(M, (0, 2, 1)))
-    return out
+def measurement_information(g: FloatArray, gd: FloatArray, model: PathModel) -> FloatArray:
+    """I = H^T R^{-1} H at the pose (g, atan2(g')) of the path sample (g (2,), g' (2,)), (3, 3)."""
+    _, H, _ = sensors.reference_rows(_pose(g, gd), model.markers, model.codes)
+    return np.asarray(H.T @ model.R_inv @ H)
+
+
+def _measurement_information_dot(
+    g: FloatArray, gd: FloatArray, gdot: FloatArray, gddot: FloatArray, model: PathModel
+) -> FloatArray:
+    """dI/dp along the path sample's tangents gdot, gddot (P, 2), shape (P, 3, 3).
+
+    dI/dq_k = dH_k^T R^-1 H + H^T R^-1 dH_k with dH_k = dH/dq_k, and q = (g, atan2(g')), so
+    dtheta = (x' dy' - y' dx') / |g'|^2.
+    """
+    _, H, dH = sensors.reference_rows(_pose(g, gd), model.markers, model.codes)
+    dI = np.einsum("aik,ab,bj->kij", dH, model.R_inv, H)  # (3, 3, 3): k, i, j
+    dI = dI + np.transpose(dI, (0, 2, 1))
+    theta_dot = (gd[0] * gddot[:, 1] - gd[1] * gddot[:, 0]) / (gd @ gd)
+    qdot = np.column_stack([gdot, theta_dot])  # (P, 3)
+    return np.asarray(np.einsum("pk,kij->pij", qdot, dI))
 
 
 def noise_term(gd: FloatArray, model: PathModel) -> FloatArray:
@@ -146,7 +159,7 @@ def riccati_rhs(Y: FloatArray, g: FloatArray, gd: FloatArray, model: PathModel) 
     A = _a_s(gd)
     c = float(np.hypot(gd[0], gd[1])) / model.speed
     Q = noise_term(gd, model)
-    return -Y @ A - A.T @ Y + c * measurement_information(g, model) - Y @ Q @ Y
+    return -Y @ A - A.T @ Y + c * measurement_information(g, gd, model) - Y @ Q @ Y
 
 
 def _riccati_rhs_dot(
@@ -164,7 +177,7 @@ def _riccati_rhs_dot(
     n = float(np.hypot(gd[0], gd[1]))
     c = n / model.speed
     cdot = gddot @ gd / (n * model.speed)
-    HRH = measurement_information(g, model)
+    HRH = measurement_information(g, gd, model)
     Q = noise_term(gd, model)
     Qd = _noise_term_dot(gd, gddot, model)
     AdT = np.transpose(Ad, (0, 2, 1))
@@ -174,7 +187,7 @@ def _riccati_rhs_dot(
         - AdT @ Y
         - A.T @ Yd
         + cdot[:, None, None] * HRH
-        + c * _measurement_information_dot(g, gdot, model)
+        + c * _measurement_information_dot(g, gd, gdot, gddot, model)
         - Yd @ Q @ Y
         - Y @ Qd @ Y
         - Y @ Q @ Yd
@@ -281,8 +294,8 @@ def observability_gramian(
         n = float(np.hypot(gd[i][0], gd[i][1]))
         c = n / model.speed
         cdot = gdt[i] @ gd[i] / (n * model.speed)
-        HRH = measurement_information(g[i], model)
-        HRHd = _measurement_information_dot(g[i], gt[i], model)
+        HRH = measurement_information(g[i], gd[i], model)
+        HRHd = _measurement_information_dot(g[i], gd[i], gt[i], gdt[i], model)
         SdT = np.transpose(dSi, (0, 2, 1))
         fS = A @ Si
         fdS = Ad @ Si + A @ dSi
@@ -314,9 +327,13 @@ def schatten(M: FloatArray, mu: float) -> float:
     """||M||_mu = (sum_i lambda_i^mu)^(1/mu) of a symmetric positive-definite M (eq. 9).
 
     For mu << -1 a smooth under-approximation of lambda_min: n^(1/mu) lambda_min <= ||M||_mu
-    <= lambda_min. Computed with the smallest eigenvalue factored out (no overflow).
+    <= lambda_min (E-optimal as mu -> -inf); mu = -1 is 1 / tr M^-1 (A-optimal); mu = 0 is
+    det(M)^(1/n), the limit (D-optimal). Computed with the smallest eigenvalue factored out (no
+    overflow).
     """
     lam = np.linalg.eigvalsh(M)
+    if mu == 0.0:
+        return float(np.exp(np.mean(np.log(lam))))
     lmin = lam[0]
     return float(lmin * np.sum((lam / lmin) ** mu) ** (1.0 / mu))
 
@@ -326,14 +343,18 @@ def schatten_gradient(M: FloatArray, dM: FloatArray, mu: float) -> tuple[float, 
 
     d||M||_mu/dp = (sum lambda^mu)^(1/mu - 1) sum_i lambda_i^(mu-1) v_i^T (dM/dp) v_i
     (the paper's printed expression is garbled; this is the chain rule with
-    d lambda_i / dp = v_i^T (dM/dp) v_i for distinct eigenvalues).
+    d lambda_i / dp = v_i^T (dM/dp) v_i for distinct eigenvalues). mu = 0:
+    d det(M)^(1/n) / dp = (det(M)^(1/n) / n) sum_i v_i^T (dM/dp) v_i / lambda_i.
     """
     lam, vec = np.linalg.eigh(M)
+    dlam = np.einsum("ik,pij,jk->pk", vec, dM, vec)  # (P, n)
+    if mu == 0.0:
+        value = float(np.exp(np.mean(np.log(lam))))
+        return value, dlam @ (value / (lam.size * lam))
     lmin = lam[0]
     ratio = lam / lmin
     total = np.sum(ratio**mu)
     value = float(lmin * total ** (1.0 / mu))
     # weights w_i = (sum lambda^mu)^(1/mu-1) lambda_i^(mu-1), scaled to avoid overflow
     weights = total ** (1.0 / mu - 1.0) * ratio ** (mu - 1.0)
-    dlam = np.einsum("ik,pij,jk->pk", vec, dM, vec)  # (P, n)
     return value, dlam @ weights

@@ -11,9 +11,11 @@ composes :mod:`sensectl.core.ekf`, :mod:`~sensectl.core.unicycle` and
 3. the true robot moves on the exact arc of u + w, w = chol(V) xi_w / sqrt(h) ~ N(0, V/h);
 4. the EKF predicts on the arc of u with Q = B(q_hat) V_f B(q_hat)^T h; the *consistent* and
    *actual* covariances are propagated on the same F with the true V;
-5. the markers measure z = h(q) + chol(R) xi_z / sqrt(h) ~ N(h(q), R/h) (eq. 20); the EKF updates
-   (gain by a Cholesky solve of S = H P H^T + R/h, Joseph form, heading wrapped); the consistent
-   covariance takes its own optimal gain, the actual one the filter's gain;
+5. the markers measure z = h(q) + chol(R) xi_z / sqrt(h) ~ N(h(q), R/h) (eq. 20, or each
+   marker's model of :mod:`sensectl.core.sensors`; angles wrapped); the EKF updates (gain by a
+   Cholesky solve of S = H P H^T + R/h, Joseph form, heading and angle innovations wrapped); the
+   consistent covariance takes its own optimal gain, the actual one the filter's gain. A
+   measurement that is singular (a range or bearing at a marker) stops the step;
 6. the energy spent grows by sqrt(u^T M u) h (eq. 6).
 
 The standard normal draws xi_w (2,) and xi_z (m,) come from the caller, so that the random
@@ -30,12 +32,14 @@ from numpy.typing import NDArray
 from sensectl.core._jit import jit
 from sensectl.core.angles import wrap
 from sensectl.core.bspline import basis_derivatives
+from sensectl.core.sensors import is_angle, measurement_row
 from sensectl.core.unicycle import _arc
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 #: ``step`` status codes.
-OK, SINGULAR_PATH, NOT_POSITIVE_DEFINITE, NOT_FINITE = 0, 1, 2, 3
+OK, SINGULAR_PATH, NOT_POSITIVE_DEFINITE, NOT_FINITE, SINGULAR_MEASUREMENT = 0, 1, 2, 3, 4
 
 #: |gamma'(s)| at or below this is a singular path (the heading is undefined).
 SPEED_FLOOR = 1e-9
@@ -197,6 +201,7 @@ def step(
     T_inv: FloatArray,
     M: FloatArray,
     markers: FloatArray,
+    models: IntArray,
     R: FloatArray,
     R_chol: FloatArray,
     V: FloatArray,
@@ -217,7 +222,8 @@ def step(
 
     Parameters
     ----------
-    ctrl : (N, 2) control points; markers : (m, 2); R, R_chol : (m, m) intensity and its lower
+    ctrl : (N, 2) control points; markers : (m, 2); models : (m,) their sensor models (codes of
+    ``sensectl.core.sensors.NAMES``); R, R_chol : (m, m) intensity and its lower
     Cholesky factor; V, V_chol : (2, 2) the true actuation intensity and factor; V_filter : (2, 2)
     what the filter assumes; q_true, mean : (3,); P, P_cons, P_act : (3, 3) the filter's, the
     consistent and the actual covariance; xi_w : (2,), xi_z : (m,) standard normal draws.
@@ -270,16 +276,25 @@ def step(
     P_pred = _predict(P, F, Q_filter)
     P_cons_pred = _predict(P_cons, F, Q_true)
     P_act_pred = _predict(P_act, F, Q_true)
-    # measurement and update
+    # measurement and update: z from the truth, H and the innovation at the prediction
     H = np.zeros((m, 3))
     innovation = np.empty(m)
     for i in range(m):
-        ex, ey = q_next[0] - markers[i, 0], q_next[1] - markers[i, 1]
-        z[i] = ex * ex + ey * ey + nu[i]
-        px, py = mean_pred[0] - markers[i, 0], mean_pred[1] - markers[i, 1]
-        innovation[i] = z[i] - (px * px + py * py)
-        H[i, 0] = 2.0 * px
-        H[i, 1] = 2.0 * py
+        code = models[i]
+        true = measurement_row(code, q_next[0], q_next[1], q_next[2], markers[i, 0],
+                               markers[i, 1])
+        pred = measurement_row(code, mean_pred[0], mean_pred[1], mean_pred[2], markers[i, 0],
+                               markers[i, 1])
+        if not (true[0] and pred[0]):
+            return SINGULAR_MEASUREMENT, s, h, speed_s, 0.0, u, z, q_true, mean, P, P_cons, P_act
+        z[i] = true[1] + nu[i]
+        innovation[i] = z[i] - pred[1]
+        if is_angle(code):
+            z[i] = wrap(z[i])
+            innovation[i] = wrap(innovation[i])
+        H[i, 0] = pred[2]
+        H[i, 1] = pred[3]
+        H[i, 2] = pred[4]
     ok, K = _gain(P_pred, H, R_step)
     ok_cons, K_cons = _gain(P_cons_pred, H, R_step)
     if not (ok and ok_cons):

@@ -9,9 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.config import PlannerConfig, RunConfig
-from sensectl.core import bspline, kernels, unicycle
+from sensectl.core import bspline, kernels, sensors, unicycle
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,7 @@ class PlanningProblem:
             n_ctrl=path.control_points,
             degree=path.degree,
             markers=np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2),
+            models=sensors.codes(config.sensing.models),
             R=np.diag(np.asarray(config.sensing.measurement_noise, dtype=float)),
             V=np.diag(np.asarray(config.sensing.actuation_noise, dtype=float)),
             T=unicycle.wheel_matrix(config.robot.wheel_radius, config.robot.wheel_base),
@@ -94,6 +96,7 @@ class PlanningProblem:
         degree: int,
         markers: FloatArray,
         R: FloatArray,
+        models: IntArray | None = None,
         V: FloatArray,
         T: FloatArray,
         M: FloatArray,
@@ -112,6 +115,8 @@ class PlanningProblem:
         spline = kernels.SplineSpec(knots, degree)
         information = kernels.InformationSpec(
             markers=markers,
+            models=(np.zeros(markers.shape[0], dtype=np.int64) if models is None
+                    else np.ascontiguousarray(models, dtype=np.int64)),
             R_inv=np.asarray(np.linalg.solve(R, np.eye(R.shape[0])), dtype=np.float64),
             W=T @ V @ T.T,
             speed=float(speed),

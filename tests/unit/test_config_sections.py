@@ -87,3 +87,10 @@ def test_the_planner_registry_is_what_scenarios_accept() -> None:
     from sensectl.planners import PLANNERS
 
     assert tuple(PLANNERS) == PLANNER_NAMES
+
+
+def test_the_sensor_models_are_what_scenarios_accept() -> None:
+    from sensectl.config import SENSOR_MODELS
+    from sensectl.core.sensors import NAMES
+
+    assert NAMES == SENSOR_MODELS

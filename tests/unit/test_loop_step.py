@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sensectl.core import bspline, ekf, loop_step, unicycle
+from sensectl.core import bspline, ekf, loop_step, sensors, unicycle
 from sensectl.core import markers as mk
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
@@ -35,6 +35,7 @@ def reference_step(
     speed: float,
     dt: float,
     markers: np.ndarray,
+    models: np.ndarray,
     R: np.ndarray,
     V: np.ndarray,
     V_filter: np.ndarray,
@@ -71,8 +72,10 @@ def reference_step(
     belief, F, _ = ekf.predict(belief, u, h, T, V_filter)
     P_cons = ekf.covariance_predict(P_cons, F, Q_true)
     P_act = ekf.covariance_predict(P_act, F, Q_true)
-    z = mk.measure(q_next, markers) + nu
-    belief, H, K = ekf.update(belief, z, markers, R_step)
+    z = mk.measure(q_next, markers, models) + nu
+    z = np.array([float(wrap(v)) if sensors.ANGLES[c] else v for v, c in zip(z, models,
+                                                                              strict=True)])
+    belief, H, K = ekf.update(belief, z, markers, R_step, models)
     P_cons = ekf.joseph_update(P_cons, H, R_step, ekf.kalman_gain(P_cons, H, R_step))
     P_act = ekf.joseph_update(P_act, H, R_step, K)
     return {
@@ -114,6 +117,7 @@ def random_case(rng: np.random.Generator, n_markers: int) -> dict[str, Any]:
         "speed": float(rng.uniform(0.3, 2.0)),
         "dt": float(rng.choice([0.005, 0.01, 0.02])),
         "markers": rng.uniform(-3.0, 3.0, (n_markers, 2)),
+        "models": rng.integers(0, len(sensors.NAMES), n_markers),
         "R": R,
         "V": V,
         "V_filter": V if rng.random() < 0.5 else np.zeros((2, 2)),
@@ -129,7 +133,7 @@ def random_case(rng: np.random.Generator, n_markers: int) -> dict[str, Any]:
 def compiled_step(case: dict[str, Any]) -> tuple[Any, ...]:
     return loop_step.step(
         case["ctrl"], KNOTS, DEGREE, case["s"], case["speed"], case["dt"], T, T_INV, M,
-        case["markers"], case["R"], np.linalg.cholesky(case["R"]), case["V"],
+        case["markers"], case["models"], case["R"], np.linalg.cholesky(case["R"]), case["V"],
         np.linalg.cholesky(case["V"]), case["V_filter"], case["q_true"], case["belief"].mean,
         case["belief"].cov, case["P_cons"], case["P_act"], case["xi_w"], case["xi_z"],
     )  # fmt: skip

@@ -323,7 +323,7 @@ MISTAKES: list[tuple[str, str | dict[str, Any], Any, list[str]]] = [
     ("too-few-control-points", "path.control_points", 3, ["path.control_points: must be >= 4"]),
     ("control-points-below-degree", {"path.degree": 5, "path.control_points": 5}, None,
      ["path.control_points: must be >= degree + 1 = 6, got 5"]),
-    ("mu-not-below-minus-one", "planner.schatten_mu", -1.0, ["planner.schatten_mu: must be < -1"]),
+    ("mu-above-zero", "planner.schatten_mu", 0.5, ["planner.schatten_mu: must be <= 0"]),
     ("negative-gain", "planner.gain_energy", -1, ["planner.gain_energy: must be >= 0"]),
     ("horizon-too-coarse", "planner.horizon_steps", 9, ["planner.horizon_steps: must be >= 10"]),
     ("delta-max-below-min", "planner.delta_max", 0.5,

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.core._jit import jit, jit_inline
-from sensectl.core.kernels.horizon import CI00, CI01, CI11, CW0, CW1, DX, DY, INV_N2, horizon_nodes
+from sensectl.core.kernels.horizon import CDT, CDX, CDY, CI, DX, DY, INV_N2, horizon_nodes
 from sensectl.core.kernels.schatten import plus_symmetric, schatten_cotangent
 from sensectl.core.kernels.specs import InformationArg, InformationSpec, SplineArg, SplineSpec
 from sensectl.core.kernels.spline import project
@@ -22,30 +22,47 @@ FloatArray = NDArray[np.float64]
 
 
 @jit_inline
+def _sym(par: FloatArray, i: int, col: int) -> tuple[float, float, float, float, float, float]:
+    """The six unique entries (00, 01, 02, 11, 12, 22) stored at par[i, col : col + 6]."""
+    return (par[i, col], par[i, col + 1], par[i, col + 2], par[i, col + 3], par[i, col + 4],
+            par[i, col + 5])
+
+
+@jit_inline
 def _gramian_f(
     sa: float, sb: float, par: FloatArray, i: int
 ) -> tuple[float, float, float, float, float, float]:
-    """dG/ds = c S^T H^T R^-1 H S at S = [[1, 0, a], [0, 1, b], [0, 0, 1]] (eq. 3), 6 entries.
+    """dG/ds = c S^T I S at S = [[1, 0, a], [0, 1, b], [0, 0, 1]] (eq. 3), six unique entries.
 
-    With E = S[:2] and the 2 x 2 block c I2 of c H^T R^-1 H: c S^T HRH S = E^T (c I2) E.
+    With e = (a, b) and the blocks of c I (I = H^T R^-1 H): S^T I S = [[I_pp, I_pp e + I_pt],
+    [., e^T I_pp e + 2 e^T I_pt + I_tt]].
     """
-    c00 = par[i, CI00]
-    c01 = par[i, CI01]
-    c11 = par[i, CI11]
-    v0 = c00 * sa + c01 * sb
-    v1 = c01 * sa + c11 * sb
-    return c00, c01, v0, c11, v1, sa * v0 + sb * v1
+    c00, c01, c02, c11, c12, c22 = _sym(par, i, CI)
+    v0 = c00 * sa + c01 * sb + c02
+    v1 = c01 * sa + c11 * sb + c12
+    return c00, c01, v0, c11, v1, sa * v0 + sb * v1 + (sa * c02 + sb * c12) + c22
+
+
+@jit_inline
+def _omega_inner(
+    o00: float, o01: float, o02: float, o11: float, o12: float, o22: float,
+    par: FloatArray, i: int, col: int,
+) -> float:
+    """<Omega, S> for the symmetric S stored at par[i, col : col + 6]."""
+    s00, s01, s02, s11, s12, s22 = _sym(par, i, col)
+    return o00 * s00 + o11 * s11 + o22 * s22 + 2.0 * (o01 * s01 + o02 * s02 + o12 * s12)
 
 
 @jit_inline
 def _gramian_vjp(
     sa: float, sb: float, wt: float, L: FloatArray, par: FloatArray, i: int, bar: FloatArray
 ) -> tuple[float, float]:
-    """Reverse mode of one stage term wt <Lambda, c S^T HRH S> (eq. 3).
+    """Reverse mode of one stage term wt <Lambda, c S^T I S> (eq. 3).
 
     Adds its derivative w.r.t. (x, y, x', y') to bar[i] and returns d/d(a, b). With
-    Omega = E Lambda E^T (2 x 2): <Lambda, E^T (c I2) E> = <Omega, c I2>, whose g-derivative is
-    8 c Omega w and whose g'-derivative is <Omega, c I2> g' / n^2 (through c = n / v).
+    Omega = S Lambda S^T: <Lambda, S^T (c I) S> = <Omega, c I>, whose derivatives along x, y
+    and theta = atan2(y', x') are <Omega, c dI/dq_j>, and along g' through c = n / v
+    <Omega, c I> g' / n^2.
     """
     l00 = L[0, 0]
     l01 = L[0, 1]
@@ -56,21 +73,24 @@ def _gramian_vjp(
     o00 = l00 + 2.0 * sa * l02 + sa * sa * l22
     o01 = l01 + sa * l12 + sb * l02 + sa * sb * l22
     o11 = l11 + 2.0 * sb * l12 + sb * sb * l22
-    c00 = par[i, CI00]
-    c01 = par[i, CI01]
-    c11 = par[i, CI11]
-    t = o00 * c00 + 2.0 * o01 * c01 + o11 * c11
-    cw0 = par[i, CW0]
-    cw1 = par[i, CW1]
+    o02 = l02 + sa * l22
+    o12 = l12 + sb * l22
+    t = _omega_inner(o00, o01, o02, o11, o12, l22, par, i, CI)
+    gt = _omega_inner(o00, o01, o02, o11, o12, l22, par, i, CDT)
     inv_n2 = par[i, INV_N2]
-    bar[i, 0] += wt * (o00 * cw0 + o01 * cw1)
-    bar[i, 1] += wt * (o01 * cw0 + o11 * cw1)
-    bar[i, 2] += wt * t * par[i, DX] * inv_n2
-    bar[i, 3] += wt * t * par[i, DY] * inv_n2
-    # d/de <Omega, c I2> = 2 c I2 (l + Lambda22 e), l = Lambda[:2, 2], e = (a, b)
-    m0 = l02 + l22 * sa
-    m1 = l12 + l22 * sb
-    return wt * 2.0 * (c00 * m0 + c01 * m1), wt * 2.0 * (c01 * m0 + c11 * m1)
+    dx = par[i, DX]
+    dy = par[i, DY]
+    bar[i, 0] += wt * _omega_inner(o00, o01, o02, o11, o12, l22, par, i, CDX)
+    bar[i, 1] += wt * _omega_inner(o00, o01, o02, o11, o12, l22, par, i, CDY)
+    bar[i, 2] += wt * (t * dx - gt * dy) * inv_n2
+    bar[i, 3] += wt * (t * dy + gt * dx) * inv_n2
+    # d<Omega, c I>/d(a, b): Omega's derivatives are 2 (l02 + a l22) e0 e0^T + ... ; in all
+    # 2 (c I_pp m + c I_pt l22) with m = (l02 + a l22, l12 + b l22)
+    c00, c01, c02, c11, c12, _ = _sym(par, i, CI)
+    m0 = o02
+    m1 = o12
+    return (wt * 2.0 * (c00 * m0 + c01 * m1 + c02 * l22),
+            wt * 2.0 * (c01 * m0 + c11 * m1 + c12 * l22))
 
 
 @jit

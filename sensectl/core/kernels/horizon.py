@@ -8,11 +8,13 @@ the measurement information and the actuation-noise term. Reference:
 ``information.path_samples``, ``information.measurement_information`` and
 ``information.noise_term``.
 
-Per-node table ``par`` (n_nodes, N_PAR): with n = |gamma'|, c = n / v, D = 1 g^T - markers and
-w = D^T R^{-1} 1 (R^{-1} symmetric), the 2 x 2 block of c H^T R^{-1} H = 4 c D^T R^{-1} D
-(CI00, CI01, CI11), 8 c w (CW0, CW1: the derivative of that block along g), the rank-2 noise term
-Q_s = alpha g' g'^T + beta (g' e3^T + e3 g'^T) + gamma e3 e3^T with alpha = W11 / (n v),
-beta = W12 / v, gamma = W22 n / v (ALPHA, BETA, GAMMA), x', y' (DX, DY) and 1/n^2 (INV_N2).
+Per-node table ``par`` (n_nodes, N_PAR): with n = |gamma'| and c = n / v, x' and y' (DX, DY),
+the rank-2 noise term Q_s = alpha g' g'^T + beta (g' e3^T + e3 g'^T) + gamma e3 e3^T with
+alpha = W11 / (n v), beta = W12 / v, gamma = W22 n / v (ALPHA, BETA, GAMMA), 1/n^2 (INV_N2),
+then the six unique entries (00, 01, 02, 11, 12, 22) of c I, I = H^T R^-1 H the measurement
+information of the markers' models at the pose (gamma, atan2(y', x')) (CI), and of c dI/dx,
+c dI/dy and c dI/dtheta (CDX, CDY, CDT; :func:`sensectl.core.sensors.information`). Where a
+marker's measurement is singular (a path through a marker it ranges) the node's I is NaN.
 """
 
 from __future__ import annotations
@@ -25,13 +27,15 @@ from numpy.typing import NDArray
 from sensectl.core._jit import jit
 from sensectl.core.kernels.specs import InformationSpec, SplineSpec
 from sensectl.core.kernels.spline import sample_basis
+from sensectl.core.sensors import information
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-# columns of the per-node table
-DX, DY, CI00, CI01, CI11, ALPHA, BETA, GAMMA, CW0, CW1, INV_N2 = range(11)
-N_PAR = 11
+# columns of the per-node table: scalars, then blocks of six unique symmetric entries
+DX, DY, ALPHA, BETA, GAMMA, INV_N2 = range(6)
+CI, CDX, CDY, CDT = 6, 12, 18, 24
+N_PAR = 30
 
 
 @jit
@@ -54,13 +58,15 @@ def horizon_nodes(
     sample_basis(spline.knots, spline.degree, s, span, B)
     par = np.empty((n_nodes, N_PAR))
     markers = info.markers
-    R_inv = info.R_inv
     m = markers.shape[0]
     n_basis = B.shape[2]
     inv_v = 1.0 / info.speed
     w00 = info.W[0, 0] * inv_v
     w01 = info.W[0, 1] * inv_v
     w11 = info.W[1, 1] * inv_v
+    Hs = np.empty((m, 3))
+    dHs = np.empty((m, 3, 3))
+    block = np.empty((4, 6))
     for i in range(n_nodes):
         gx = 0.0
         gy = 0.0
@@ -79,32 +85,20 @@ def horizon_nodes(
         n = math.sqrt(n2)
         inv_n = 1.0 / n
         cv = n * inv_v
-        i00 = 0.0
-        i01 = 0.0
-        i11 = 0.0
-        v0 = 0.0
-        v1 = 0.0
-        for a in range(m):
-            da0 = gx - markers[a, 0]
-            da1 = gy - markers[a, 1]
-            for bb in range(m):
-                r = R_inv[a, bb]
-                db0 = gx - markers[bb, 0]
-                db1 = gy - markers[bb, 1]
-                i00 += da0 * r * db0
-                i01 += da0 * r * db1
-                i11 += da1 * r * db1
-                v0 += r * db0
-                v1 += r * db1
+        if not information(gx, gy, math.atan2(dy, dx), markers, info.models, info.R_inv, Hs,
+                           dHs, block):
+            for k in range(4):
+                for e in range(6):
+                    block[k, e] = np.nan
         par[i, DX] = dx
         par[i, DY] = dy
-        par[i, CI00] = 4.0 * cv * i00
-        par[i, CI01] = 4.0 * cv * i01
-        par[i, CI11] = 4.0 * cv * i11
         par[i, ALPHA] = w00 * inv_n
         par[i, BETA] = w01
         par[i, GAMMA] = w11 * n
-        par[i, CW0] = 8.0 * cv * v0
-        par[i, CW1] = 8.0 * cv * v1
         par[i, INV_N2] = inv_n * inv_n
+        for e in range(6):
+            par[i, CI + e] = cv * block[0, e]
+            par[i, CDX + e] = cv * block[1, e]
+            par[i, CDY + e] = cv * block[2, e]
+            par[i, CDT + e] = cv * block[3, e]
     return span, B, par

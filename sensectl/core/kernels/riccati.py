@@ -12,8 +12,9 @@ control points the node touches (:func:`.spline.project`). The result is the exa
 the discrete solution, like the reference's, at the cost of two sweeps instead of 2N + 1.
 
 Structure used: Y, Lambda and the stage slopes are symmetric (six unique entries, kept in
-scalars); A_s has two non-zeros; Q_s = (dt/ds) B V B^T has rank 2 and H^T R^{-1} H lives in the
-2 x 2 position block (the per-node coefficients of :mod:`.horizon`).
+scalars); A_s has two non-zeros; Q_s = (dt/ds) B V B^T has rank 2; the measurement information
+c H^T R^{-1} H and its derivatives come per node from :mod:`.horizon` (whatever the sensor
+models).
 """
 
 from __future__ import annotations
@@ -25,11 +26,10 @@ from sensectl.core._jit import jit, jit_inline
 from sensectl.core.kernels.horizon import (
     ALPHA,
     BETA,
-    CI00,
-    CI01,
-    CI11,
-    CW0,
-    CW1,
+    CDT,
+    CDX,
+    CDY,
+    CI,
     DX,
     DY,
     GAMMA,
@@ -41,6 +41,18 @@ from sensectl.core.kernels.specs import InformationArg, InformationSpec, SplineA
 from sensectl.core.kernels.spline import project
 
 FloatArray = NDArray[np.float64]
+
+
+@jit_inline
+def _inner(
+    l00: float, l01: float, l02: float, l11: float, l12: float, l22: float,
+    par: FloatArray, i: int, col: int,
+) -> float:
+    """<Lambda, S> for the symmetric S whose six unique entries are par[i, col : col + 6]."""
+    value: float = (l00 * par[i, col] + l11 * par[i, col + 3] + l22 * par[i, col + 5]
+                    + 2.0 * (l01 * par[i, col + 1] + l02 * par[i, col + 2]
+                             + l12 * par[i, col + 4]))
+    return value
 
 
 @jit_inline
@@ -82,12 +94,12 @@ def _riccati_f(
     Zs[k, st, 6] = q0
     Zs[k, st, 7] = q1
     Zs[k, st, 8] = q2
-    f00 = par[i, CI00] - (p0 * z0 + q0 * y02)
-    f01 = par[i, CI01] - (p0 * z1 + q0 * y12)
-    f02 = -r0 - (p0 * z2 + q0 * y22)
-    f11 = par[i, CI11] - (p1 * z1 + q1 * y12)
-    f12 = -r1 - (p1 * z2 + q1 * y22)
-    f22 = -2.0 * r2 - (p2 * z2 + q2 * y22)
+    f00 = par[i, CI] - (p0 * z0 + q0 * y02)
+    f01 = par[i, CI + 1] - (p0 * z1 + q0 * y12)
+    f02 = par[i, CI + 2] - r0 - (p0 * z2 + q0 * y22)
+    f11 = par[i, CI + 3] - (p1 * z1 + q1 * y12)
+    f12 = par[i, CI + 4] - r1 - (p1 * z2 + q1 * y22)
+    f22 = par[i, CI + 5] - 2.0 * r2 - (p2 * z2 + q2 * y22)
     return f00, f01, f02, f11, f12, f22
 
 
@@ -140,10 +152,12 @@ def _riccati_vjp(
     # -2 tr(Lambda Y A_s) = 2 (kappa_0 y' - kappa_1 x') with kappa = Y Lambda e3
     ka0 = y00 * l02 + y01 * l12 + y02 * l22
     ka1 = y01 * l02 + y11 * l12 + y12 * l22
-    # <Lambda, c HRH>: g-derivative 8 c Lambda_2 w, g'-derivative via c = n / v
-    t2 = l00 * par[i, CI00] + 2.0 * l01 * par[i, CI01] + l11 * par[i, CI11]
-    cw0 = par[i, CW0]
-    cw1 = par[i, CW1]
+    # <Lambda, c I>: its derivatives along x, y (c dI/dx, c dI/dy), along theta (c dI/dtheta,
+    # theta = atan2(y', x')) and along g' through c = n / v
+    t2 = _inner(l00, l01, l02, l11, l12, l22, par, i, CI)
+    gx = _inner(l00, l01, l02, l11, l12, l22, par, i, CDX)
+    gy = _inner(l00, l01, l02, l11, l12, l22, par, i, CDY)
+    gt = _inner(l00, l01, l02, l11, l12, l22, par, i, CDT)
     # -<Y Lambda Y, Q_s>, Q_s = alpha g g^T + beta (g e3^T + e3 g^T) + gamma e3 e3^T with
     # alpha ~ 1/n, gamma ~ n: d/dg' = 2 (Y P)[:2] + (gamma y2.Lambda y2 - alpha z.Lambda z) g'/n^2
     # and gamma y2.Lambda y2 - alpha z.Lambda z = y2.R - z.P
@@ -154,10 +168,10 @@ def _riccati_vjp(
     q_dy = 2.0 * yp1 + diff * dy
     return (
         a0, a1, a2, a3, a4, a5,
-        l00 * cw0 + l01 * cw1,
-        l01 * cw0 + l11 * cw1,
-        -2.0 * ka1 + t2 * dx * inv_n2 - q_dx,
-        2.0 * ka0 + t2 * dy * inv_n2 - q_dy,
+        gx,
+        gy,
+        -2.0 * ka1 + (t2 * dx - gt * dy) * inv_n2 - q_dx,
+        2.0 * ka0 + (t2 * dy + gt * dx) * inv_n2 - q_dy,
     )
 
 

@@ -1,9 +1,15 @@
-"""The Schatten norm (eq. 9) of the predicted information and its cotangent, compiled.
+"""The information criterion of the predicted information and its cotangent, compiled.
+
+Kiefer's phi_p family through the Schatten exponent mu of eq. (9): mu -> -inf is E-optimal
+(lambda_min), mu = -1 A-optimal (||M||_-1 = 1 / tr M^-1 = 1 / tr P), mu = 0 D-optimal
+(det(M)^(1/3), taken as its own case: no mu -> 0 numerics).
 
 Reference: ``information.schatten`` and ``information.schatten_gradient``.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,18 +39,27 @@ def plus_symmetric(
 
 @jit
 def schatten_cotangent(M: FloatArray, mu: float) -> tuple[float, FloatArray]:
-    """||M||_mu (eq. 9) and Lambda = d||M||_mu / dM = sum_i w_i v_i v_i^T, shape (3, 3).
+    """The criterion ||M||_mu (eq. 9) and Lambda = d||M||_mu / dM = sum_i w_i v_i v_i^T, (3, 3).
 
-    w_i = (sum_k lambda_k^mu)^(1/mu - 1) lambda_i^(mu - 1), evaluated with lambda_min factored
-    out (no overflow), exactly as ``information.schatten_gradient``.
+    mu < 0: w_i = (sum_k lambda_k^mu)^(1/mu - 1) lambda_i^(mu - 1), evaluated with lambda_min
+    factored out (no overflow), exactly as ``information.schatten_gradient``. mu = 0: the
+    D-optimal limit det(M)^(1/3) (the geometric mean of the eigenvalues), w_i = J / (3 lambda_i).
     """
     lam, vec = np.linalg.eigh(M)
+    L = np.zeros((3, 3))
+    if mu == 0.0:
+        value = math.exp((math.log(lam[0]) + math.log(lam[1]) + math.log(lam[2])) / 3.0)
+        for i in range(3):
+            w = value / (3.0 * lam[i])
+            for a in range(3):
+                for b in range(3):
+                    L[a, b] += w * vec[a, i] * vec[b, i]
+        return value, L
     lmin = lam[0]
     total = 0.0
     for i in range(3):
         total += (lam[i] / lmin) ** mu
     value = lmin * total ** (1.0 / mu)
-    L = np.zeros((3, 3))
     for i in range(3):
         w = total ** (1.0 / mu - 1.0) * (lam[i] / lmin) ** (mu - 1.0)
         for a in range(3):

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 
 class SplineSpec(NamedTuple):
@@ -31,12 +32,14 @@ class SplineSpec(NamedTuple):
 class InformationSpec(NamedTuple):
     """What the information kernels (eqs. 3-4, 7, 9) need besides the control points.
 
-    markers (m, 2) [m]; R_inv (m, m), the inverse measurement-noise intensity; W (2, 2) = T V T^T,
-    the actuation-noise intensity on (v, omega); speed v [m/s]; n_steps, the fixed RK4 steps over
-    [s_t, 1]; mu, the Schatten exponent of eq. (9).
+    markers (m, 2) [m]; models (m,), each marker's sensor model (codes of
+    ``sensectl.core.sensors.NAMES``); R_inv (m, m), the inverse measurement-noise intensity;
+    W (2, 2) = T V T^T, the actuation-noise intensity on (v, omega); speed v [m/s]; n_steps, the
+    fixed RK4 steps over [s_t, 1]; mu, the criterion's exponent (eq. 9; 0 is det^(1/3)).
     """
 
     markers: FloatArray
+    models: IntArray
     R_inv: FloatArray
     W: FloatArray
     speed: float
