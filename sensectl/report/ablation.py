@@ -91,7 +91,7 @@ def with_derived(frame: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def _select(frame: pd.DataFrame, arm: Arm) -> pd.Series | None:
+def _select(frame: pd.DataFrame, arm: Arm) -> pd.DataFrame | None:
     """The arm's runs as a seed-indexed frame, or None when the folder has none.
 
     A parameter that is not a grid column of the folder has its default for every run; an arm

@@ -35,9 +35,11 @@ def _row(code: int, q: Array, marker: Array) -> tuple[Any, ...]:
 
 
 @nb.njit(cache=True)
-def _information(q: Array, markers: Array, models: Any, R_inv: Array) -> tuple[bool, Array]:
+def _information(
+    q: Array, markers: Array, models: Any, R_inv: Array, variant: int = sensors.PAIRS
+) -> tuple[bool, Array]:
     out = np.empty((4, 6))
-    ok = sensors.information(q[0], q[1], q[2], markers, models, R_inv,
+    ok = sensors.information(q[0], q[1], q[2], markers, models, R_inv, variant,
                              np.empty((markers.shape[0], 3)), np.empty((markers.shape[0], 3, 3)),
                              out)
     return ok, out
@@ -98,6 +100,14 @@ def test_information_and_its_derivatives(models: tuple[Any, ...]) -> None:
             fd = (_information(q + e, MARKERS, codes, R_inv)[1][0]
                   - _information(q - e, MARKERS, codes, R_inv)[1][0]) / (2 * FD_STEP)
             np.testing.assert_allclose(out[1 + k], fd, rtol=RTOL_FD, atol=RTOL_FD)
+        # the shortcuts equal the pairwise sum on a diagonal R^-1
+        D = np.diag(np.diag(R_inv))
+        pairs = _information(q, MARKERS, codes, D, sensors.PAIRS)[1]
+        for variant in (sensors.DIAGONAL, sensors.DIAGONAL_POSITION):
+            if variant == sensors.DIAGONAL_POSITION and sensors.assembly(codes, D) != variant:
+                continue  # the position block only holds without heading dependence
+            np.testing.assert_allclose(_information(q, MARKERS, codes, D, variant)[1], pairs,
+                                       rtol=RTOL_REF, atol=1e-14)
 
 
 def test_relative_bearing_informs_the_heading_and_the_others_do_not() -> None:

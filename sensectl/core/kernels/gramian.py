@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.core._jit import jit, jit_inline
-from sensectl.core.kernels.horizon import CDT, CDX, CDY, CI, DX, DY, INV_N2, horizon_nodes
+from sensectl.core.kernels.horizon import CI, DX, DY, horizon_nodes, information_cotangents
 from sensectl.core.kernels.schatten import plus_symmetric, schatten_cotangent
 from sensectl.core.kernels.specs import InformationArg, InformationSpec, SplineArg, SplineSpec
 from sensectl.core.kernels.spline import project
@@ -44,25 +44,14 @@ def _gramian_f(
 
 
 @jit_inline
-def _omega_inner(
-    o00: float, o01: float, o02: float, o11: float, o12: float, o22: float,
-    par: FloatArray, i: int, col: int,
-) -> float:
-    """<Omega, S> for the symmetric S stored at par[i, col : col + 6]."""
-    s00, s01, s02, s11, s12, s22 = _sym(par, i, col)
-    return o00 * s00 + o11 * s11 + o22 * s22 + 2.0 * (o01 * s01 + o02 * s02 + o12 * s12)
-
-
-@jit_inline
 def _gramian_vjp(
-    sa: float, sb: float, wt: float, L: FloatArray, par: FloatArray, i: int, bar: FloatArray
+    sa: float, sb: float, wt: float, L: FloatArray, par: FloatArray, i: int, Osum: FloatArray
 ) -> tuple[float, float]:
     """Reverse mode of one stage term wt <Lambda, c S^T I S> (eq. 3).
 
-    Adds its derivative w.r.t. (x, y, x', y') to bar[i] and returns d/d(a, b). With
-    Omega = S Lambda S^T: <Lambda, S^T (c I) S> = <Omega, c I>, whose derivatives along x, y
-    and theta = atan2(y', x') are <Omega, c dI/dq_j>, and along g' through c = n / v
-    <Omega, c I> g' / n^2.
+    With Omega = S Lambda S^T: <Lambda, S^T (c I) S> = <Omega, c I>. Adds wt Omega to
+    Osum[i] (its derivatives along the path sample are linear in Omega, taken once per node by
+    :func:`.horizon.information_cotangents`) and returns d/d(a, b).
     """
     l00 = L[0, 0]
     l01 = L[0, 1]
@@ -70,27 +59,18 @@ def _gramian_vjp(
     l11 = L[1, 1]
     l12 = L[1, 2]
     l22 = L[2, 2]
-    o00 = l00 + 2.0 * sa * l02 + sa * sa * l22
-    o01 = l01 + sa * l12 + sb * l02 + sa * sb * l22
-    o11 = l11 + 2.0 * sb * l12 + sb * sb * l22
     o02 = l02 + sa * l22
     o12 = l12 + sb * l22
-    t = _omega_inner(o00, o01, o02, o11, o12, l22, par, i, CI)
-    gt = _omega_inner(o00, o01, o02, o11, o12, l22, par, i, CDT)
-    inv_n2 = par[i, INV_N2]
-    dx = par[i, DX]
-    dy = par[i, DY]
-    bar[i, 0] += wt * _omega_inner(o00, o01, o02, o11, o12, l22, par, i, CDX)
-    bar[i, 1] += wt * _omega_inner(o00, o01, o02, o11, o12, l22, par, i, CDY)
-    bar[i, 2] += wt * (t * dx - gt * dy) * inv_n2
-    bar[i, 3] += wt * (t * dy + gt * dx) * inv_n2
-    # d<Omega, c I>/d(a, b): Omega's derivatives are 2 (l02 + a l22) e0 e0^T + ... ; in all
-    # 2 (c I_pp m + c I_pt l22) with m = (l02 + a l22, l12 + b l22)
+    Osum[i, 0] += wt * (l00 + 2.0 * sa * l02 + sa * sa * l22)
+    Osum[i, 1] += wt * (l01 + sa * l12 + sb * l02 + sa * sb * l22)
+    Osum[i, 2] += wt * o02
+    Osum[i, 3] += wt * (l11 + 2.0 * sb * l12 + sb * sb * l22)
+    Osum[i, 4] += wt * o12
+    Osum[i, 5] += wt * l22
+    # d<Omega, c I>/d(a, b) = 2 (c I e_k)^T S Lambda e3 with S Lambda e3 = (o02, o12, l22)
     c00, c01, c02, c11, c12, _ = _sym(par, i, CI)
-    m0 = o02
-    m1 = o12
-    return (wt * 2.0 * (c00 * m0 + c01 * m1 + c02 * l22),
-            wt * 2.0 * (c01 * m0 + c11 * m1 + c12 * l22))
+    return (wt * 2.0 * (c00 * o02 + c01 * o12 + c02 * l22),
+            wt * 2.0 * (c01 * o02 + c11 * o12 + c12 * l22))
 
 
 @jit
@@ -129,7 +109,7 @@ def og_cost_grad(
     h6 = h / 6.0
     h3 = h / 3.0
     n_nodes = 2 * n_steps + 1
-    span, B, par = horizon_nodes(ctrl, spline, s_t, n_steps, info)
+    span, B, par, dpar = horizon_nodes(ctrl, spline, s_t, n_steps, info)
 
     # forward sweep: (a, b) at the start of every step
     ab = np.empty((n_steps, 2))
@@ -169,6 +149,7 @@ def og_cost_grad(
 
     # backward sweep: (abar, bbar) = dJ/d(a_{k+1}, b_{k+1})
     bar = np.zeros((n_nodes, 4))
+    Osum = np.zeros((n_nodes, 6))
     abar = 0.0
     bbar = 0.0
     for k in range(n_steps - 1, -1, -1):
@@ -179,10 +160,10 @@ def og_cost_grad(
         dy0 = par[i0, DY]
         dxm = par[i0 + 1, DX]
         dym = par[i0 + 1, DY]
-        ga1, gb1 = _gramian_vjp(sa, sb, h6, Lm, par, i0, bar)
-        ga2, gb2 = _gramian_vjp(sa - hh * dy0, sb + hh * dx0, h3, Lm, par, i0 + 1, bar)
-        ga3, gb3 = _gramian_vjp(sa - hh * dym, sb + hh * dxm, h3, Lm, par, i0 + 1, bar)
-        ga4, gb4 = _gramian_vjp(sa - h * dym, sb + h * dxm, h6, Lm, par, i0 + 2, bar)
+        ga1, gb1 = _gramian_vjp(sa, sb, h6, Lm, par, i0, Osum)
+        ga2, gb2 = _gramian_vjp(sa - hh * dy0, sb + hh * dx0, h3, Lm, par, i0 + 1, Osum)
+        ga3, gb3 = _gramian_vjp(sa - hh * dym, sb + hh * dxm, h3, Lm, par, i0 + 1, Osum)
+        ga4, gb4 = _gramian_vjp(sa - h * dym, sb + h * dxm, h6, Lm, par, i0 + 2, Osum)
         # a2 = a - h/2 y'_0, a3 = a - h/2 y'_m, a4 = a - h y'_m,
         # a_{k+1} = a - h/6 (y'_0 + 4 y'_m + y'_1); b likewise with +x'
         bar[i0, 2] += hh * gb2 + h6 * bbar
@@ -193,4 +174,5 @@ def og_cost_grad(
         bar[i0 + 2, 3] -= h6 * abar
         abar += ga1 + ga2 + ga3 + ga4
         bbar += gb1 + gb2 + gb3 + gb4
+    information_cotangents(Osum, par, dpar, bar)
     return value, project(span, B, bar, n_ctrl), M

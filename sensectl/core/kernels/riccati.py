@@ -26,33 +26,19 @@ from sensectl.core._jit import jit, jit_inline
 from sensectl.core.kernels.horizon import (
     ALPHA,
     BETA,
-    CDT,
-    CDX,
-    CDY,
     CI,
     DX,
     DY,
     GAMMA,
     INV_N2,
     horizon_nodes,
+    information_cotangents,
 )
 from sensectl.core.kernels.schatten import plus_symmetric, schatten_cotangent
 from sensectl.core.kernels.specs import InformationArg, InformationSpec, SplineArg, SplineSpec
 from sensectl.core.kernels.spline import project
 
 FloatArray = NDArray[np.float64]
-
-
-@jit_inline
-def _inner(
-    l00: float, l01: float, l02: float, l11: float, l12: float, l22: float,
-    par: FloatArray, i: int, col: int,
-) -> float:
-    """<Lambda, S> for the symmetric S whose six unique entries are par[i, col : col + 6]."""
-    value: float = (l00 * par[i, col] + l11 * par[i, col + 3] + l22 * par[i, col + 5]
-                    + 2.0 * (l01 * par[i, col + 1] + l02 * par[i, col + 2]
-                             + l12 * par[i, col + 4]))
-    return value
 
 
 @jit_inline
@@ -108,13 +94,15 @@ def _riccati_vjp(
     Ys: FloatArray, Zs: FloatArray, k: int, st: int,
     l00: float, l01: float, l02: float, l11: float, l12: float, l22: float,
     par: FloatArray, i: int,
-) -> tuple[float, float, float, float, float, float, float, float, float, float]:
+) -> tuple[float, float, float, float, float, float, float, float]:
     """Reverse-mode derivative of one RK4 stage slope f(Y, gamma_i, gamma'_i) of eq. (7).
 
     For the symmetric cotangent Lambda (6 entries) of the slope at stage state Y = Ys[k, st],
     returns the 6 unique entries of a = (df/dY)^T Lambda = -(A Lambda + Lambda A^T)
-    - (Z Q + Q Z^T) with Z = Lambda Y, followed by d<Lambda, f>/d(x, y, x', y') at node i
-    (4 numbers). Uses Z Q_s = (Lambda p) g^T + (Lambda q) e3^T with z, p, q = Zs[k, st].
+    - (Z Q + Q Z^T) with Z = Lambda Y, followed by the derivative of the A_s and Q_s terms of
+    <Lambda, f> along (x', y') at node i (2 numbers; the measurement term's is linear in Lambda
+    and taken per node after the sweep). Uses Z Q_s = (Lambda p) g^T + (Lambda q) e3^T with
+    z, p, q = Zs[k, st].
     """
     y00 = Ys[k, st, 0]
     y01 = Ys[k, st, 1]
@@ -152,12 +140,8 @@ def _riccati_vjp(
     # -2 tr(Lambda Y A_s) = 2 (kappa_0 y' - kappa_1 x') with kappa = Y Lambda e3
     ka0 = y00 * l02 + y01 * l12 + y02 * l22
     ka1 = y01 * l02 + y11 * l12 + y12 * l22
-    # <Lambda, c I>: its derivatives along x, y (c dI/dx, c dI/dy), along theta (c dI/dtheta,
-    # theta = atan2(y', x')) and along g' through c = n / v
-    t2 = _inner(l00, l01, l02, l11, l12, l22, par, i, CI)
-    gx = _inner(l00, l01, l02, l11, l12, l22, par, i, CDX)
-    gy = _inner(l00, l01, l02, l11, l12, l22, par, i, CDY)
-    gt = _inner(l00, l01, l02, l11, l12, l22, par, i, CDT)
+    # (<Lambda, c I>'s derivatives are linear in Lambda: the caller sums Lambda per node and
+    # :func:`.horizon.information_cotangents` takes them once per node)
     # -<Y Lambda Y, Q_s>, Q_s = alpha g g^T + beta (g e3^T + e3 g^T) + gamma e3 e3^T with
     # alpha ~ 1/n, gamma ~ n: d/dg' = 2 (Y P)[:2] + (gamma y2.Lambda y2 - alpha z.Lambda z) g'/n^2
     # and gamma y2.Lambda y2 - alpha z.Lambda z = y2.R - z.P
@@ -166,13 +150,7 @@ def _riccati_vjp(
     diff = (y02 * R0 + y12 * R1 + y22 * R2 - (z0 * P0 + z1 * P1 + z2 * P2)) * inv_n2
     q_dx = 2.0 * yp0 + diff * dx
     q_dy = 2.0 * yp1 + diff * dy
-    return (
-        a0, a1, a2, a3, a4, a5,
-        gx,
-        gy,
-        -2.0 * ka1 + (t2 * dx - gt * dy) * inv_n2 - q_dx,
-        2.0 * ka0 + (t2 * dy + gt * dx) * inv_n2 - q_dy,
-    )
+    return a0, a1, a2, a3, a4, a5, -2.0 * ka1 - q_dx, 2.0 * ka0 - q_dy
 
 
 @jit
@@ -209,7 +187,7 @@ def cre_cost_grad(
     n_steps = info.n_steps
     h = (1.0 - s_t) / n_steps
     n_nodes = 2 * n_steps + 1
-    span, B, par = horizon_nodes(ctrl, spline, s_t, n_steps, info)
+    span, B, par, dpar = horizon_nodes(ctrl, spline, s_t, n_steps, info)
 
     # forward sweep, storing the four stage states of every step: stage st is evaluated at
     # node 2k + (st + 1) // 2 and at Y + c_st K_{st-1}, c = (0, h/2, h/2, h)
@@ -269,6 +247,7 @@ def cre_cost_grad(
     L4 = Lm[1, 2]
     L5 = Lm[2, 2]
     bar = np.zeros((n_nodes, 4))
+    Lsum = np.zeros((n_nodes, 6))
     h3 = h / 3.0
     for k in range(n_steps - 1, -1, -1):
         a0 = a1 = a2 = a3 = a4 = a5 = 0.0
@@ -277,14 +256,23 @@ def cre_cost_grad(
             w = h6 if st == 0 or st == 3 else h3
             c = 0.0 if st == 3 else (h if st == 2 else hh)
             i = 2 * k + (st + 1) // 2
-            a0, a1, a2, a3, a4, a5, g0, g1, g2, g3 = _riccati_vjp(
-                Ys, Zs, k, st, w * L0 + c * a0, w * L1 + c * a1, w * L2 + c * a2,
-                w * L3 + c * a3, w * L4 + c * a4, w * L5 + c * a5, par, i,
+            m0 = w * L0 + c * a0
+            m1 = w * L1 + c * a1
+            m2 = w * L2 + c * a2
+            m3 = w * L3 + c * a3
+            m4 = w * L4 + c * a4
+            m5 = w * L5 + c * a5
+            a0, a1, a2, a3, a4, a5, g2, g3 = _riccati_vjp(
+                Ys, Zs, k, st, m0, m1, m2, m3, m4, m5, par, i
             )
-            bar[i, 0] += g0
-            bar[i, 1] += g1
             bar[i, 2] += g2
             bar[i, 3] += g3
+            Lsum[i, 0] += m0  # the stage's <Lambda, c I> term, taken per node below
+            Lsum[i, 1] += m1
+            Lsum[i, 2] += m2
+            Lsum[i, 3] += m3
+            Lsum[i, 4] += m4
+            Lsum[i, 5] += m5
             t0 += a0
             t1 += a1
             t2 += a2
@@ -297,4 +285,5 @@ def cre_cost_grad(
         L3 += t3
         L4 += t4
         L5 += t5
+    information_cotangents(Lsum, par, dpar, bar)
     return value, project(span, B, bar, n_ctrl), M

@@ -62,33 +62,70 @@ def measurement_row(code: int, x: float, y: float, theta: float, mx: float, my: 
 
 
 @jit_inline
+def depends_on_heading(code: int) -> bool:
+    """Whether model ``code``'s measurement depends on theta: then H_theta may be non-zero and
+    I is not confined to the position block; otherwise theta may be given any value, and
+    H_theta = 0 with dH/dtheta = 0 (every model but the relative bearing)."""
+    return code == RELATIVE_BEARING
+
+
+@jit_inline
 def is_angle(code: int) -> bool:
     """Whether model ``code`` measures an angle."""
     return code == BEARING or code == RELATIVE_BEARING
 
 
+#: How :func:`information` assembles I: every pair of markers (any R^-1), one rank-one term per
+#: marker (diagonal R^-1), or that confined to the position block (no heading dependence).
+PAIRS, DIAGONAL, DIAGONAL_POSITION = 0, 1, 2
+
+
+def assembly(models: IntArray, R_inv: FloatArray) -> int:
+    """The cheapest exact assembly of I for these markers (:data:`PAIRS` ...)."""
+    if np.count_nonzero(R_inv - np.diag(np.diag(R_inv))):
+        return PAIRS
+    if any(depends_on_heading(int(c)) for c in models):
+        return DIAGONAL
+    return DIAGONAL_POSITION
+
+
 @jit_inline
 def information(
     x: float, y: float, theta: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
-    Hs: FloatArray, dHs: FloatArray, out: FloatArray,
+    variant: int, Hs: FloatArray, dHs: FloatArray, out: FloatArray,
 ) -> bool:
     """I = H^T R^-1 H and dI/dq_j (j = x, y, theta) at q = (x, y, theta).
 
     Writes ``out`` (4, 6): row 0 the six unique entries of I (00, 01, 02, 11, 12, 22), rows
-    1-3 those of dI/dx, dI/dy, dI/dtheta. ``Hs`` (m, 3) and ``dHs`` (m, 3, 3) are scratch
-    (the rows and their Jacobians). Returns False when a marker's measurement is singular
-    there (``out`` is then zero).
+    1-3 those of dI/dx, dI/dy, dI/dtheta. ``variant`` (:func:`assembly`): :data:`PAIRS` sums
+    every pair of markers, with ``Hs`` (m, 3) and ``dHs`` (m, 3, 3) as scratch;
+    :data:`DIAGONAL` one rank-one term per marker, kept in registers; :data:`DIAGONAL_POSITION`
+    that in the position block only. Returns False when a marker's measurement is singular
+    there. Pass ``variant`` as a constant where speed matters (the kernels do): one branch is
+    then compiled, and numba inlines the three at once into much slower code (measured 3x).
     """
+    if variant == PAIRS:
+        ok = _information_pairs(x, y, theta, markers, models, R_inv, Hs, dHs, out)
+    elif variant == DIAGONAL:
+        ok = _information_diagonal(x, y, theta, markers, models, R_inv, out)
+    else:
+        ok = _information_diagonal_position(x, y, markers, models, R_inv, out)
+    return ok  # one return: numba inlines early returns inside callers' loops into slow code
+
+
+@jit_inline
+def _information_pairs(
+    x: float, y: float, theta: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
+    Hs: FloatArray, dHs: FloatArray, out: FloatArray,
+) -> bool:
+    """:func:`information` for any R^-1: every pair of markers."""
     m = markers.shape[0]
+    ok_all = True
     for a in range(m):
         ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = measurement_row(
             models[a], x, y, theta, markers[a, 0], markers[a, 1]
         )
-        if not ok:
-            for k in range(4):
-                for e in range(6):
-                    out[k, e] = 0.0
-            return False
+        ok_all = ok_all and ok
         Hs[a, 0] = h0
         Hs[a, 1] = h1
         Hs[a, 2] = h2
@@ -107,17 +144,119 @@ def information(
     for a in range(m):
         for b in range(m):
             r = R_inv[a, b]
-            if r == 0.0:
-                continue
             e = 0
             for i in range(3):
                 for j in range(i, 3):
-                    # I_ij += r H_ai H_bj (symmetrised over the pair (a, b) by the double loop)
+                    # I_ij += r H_ai H_bj over every pair (a, b): (H^T R^-1 H)_ij
                     out[0, e] += r * Hs[a, i] * Hs[b, j]
                     for k in range(3):
                         out[1 + k, e] += r * (dHs[a, i, k] * Hs[b, j] + Hs[a, i] * dHs[b, j, k])
                     e += 1
-    return True
+    return ok_all
+
+
+@jit_inline
+def _information_diagonal(
+    x: float, y: float, theta: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
+    out: FloatArray,
+) -> bool:
+    """:func:`information` for a diagonal R^-1: I = sum_a r_a H_a H_a^T, each term's
+    derivative r_a (dH_a,k H_a^T + H_a dH_a,k^T), everything in scalars."""
+    i00 = i01 = i02 = i11 = i12 = i22 = 0.0
+    x00 = x01 = x02 = x11 = x12 = x22 = 0.0
+    y00 = y01 = y02 = y11 = y12 = y22 = 0.0
+    t00 = t01 = t02 = t11 = t12 = t22 = 0.0
+    ok_all = True
+    for a in range(markers.shape[0]):
+        ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = measurement_row(
+            models[a], x, y, theta, markers[a, 0], markers[a, 1]
+        )
+        ok_all = ok_all and ok
+        r = R_inv[a, a]
+        g0 = r * h0
+        g1 = r * h1
+        g2 = r * h2
+        i00 += g0 * h0
+        i01 += g0 * h1
+        i02 += g0 * h2
+        i11 += g1 * h1
+        i12 += g1 * h2
+        i22 += g2 * h2
+        # d(H H^T)_ij / dq_k = dH_i/dq_k H_j + H_i dH_j/dq_k, with dH_i/dq_k = d_ik
+        x00 += 2.0 * g0 * d00
+        x01 += g0 * d10 + g1 * d00
+        x02 += g0 * d20 + g2 * d00
+        x11 += 2.0 * g1 * d10
+        x12 += g1 * d20 + g2 * d10
+        x22 += 2.0 * g2 * d20
+        y00 += 2.0 * g0 * d01
+        y01 += g0 * d11 + g1 * d01
+        y02 += g0 * d21 + g2 * d01
+        y11 += 2.0 * g1 * d11
+        y12 += g1 * d21 + g2 * d11
+        y22 += 2.0 * g2 * d21
+        t00 += 2.0 * g0 * d02
+        t01 += g0 * d12 + g1 * d02
+        t02 += g0 * d22 + g2 * d02
+        t11 += 2.0 * g1 * d12
+        t12 += g1 * d22 + g2 * d12
+        t22 += 2.0 * g2 * d22
+    _store(out, 0, i00, i01, i02, i11, i12, i22)
+    _store(out, 1, x00, x01, x02, x11, x12, x22)
+    _store(out, 2, y00, y01, y02, y11, y12, y22)
+    _store(out, 3, t00, t01, t02, t11, t12, t22)
+    return ok_all
+
+
+@jit_inline
+def _information_diagonal_position(
+    x: float, y: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
+    out: FloatArray,
+) -> bool:
+    """:func:`_information_diagonal` when no marker's measurement depends on theta: H_theta = 0
+    and dH/dtheta = 0, so only the position block of I and of dI/dx, dI/dy is non-zero.
+
+    (One return, at the end: numba inlines a function with early returns in a loop into much
+    slower code, measured 5x.)"""
+    ok_all = True
+    i00 = i01 = i11 = 0.0
+    x00 = x01 = x11 = 0.0
+    y00 = y01 = y11 = 0.0
+    for a in range(markers.shape[0]):
+        ok, _, h0, h1, _, d00, d01, _, d10, d11, _, _, _, _ = measurement_row(
+            models[a], x, y, 0.0, markers[a, 0], markers[a, 1]
+        )
+        ok_all = ok_all and ok
+        r = R_inv[a, a]
+        g0 = r * h0
+        g1 = r * h1
+        i00 += g0 * h0
+        i01 += g0 * h1
+        i11 += g1 * h1
+        x00 += 2.0 * g0 * d00
+        x01 += g0 * d10 + g1 * d00
+        x11 += 2.0 * g1 * d10
+        y00 += 2.0 * g0 * d01
+        y01 += g0 * d11 + g1 * d01
+        y11 += 2.0 * g1 * d11
+    _store(out, 0, i00, i01, 0.0, i11, 0.0, 0.0)
+    _store(out, 1, x00, x01, 0.0, x11, 0.0, 0.0)
+    _store(out, 2, y00, y01, 0.0, y11, 0.0, 0.0)
+    _store(out, 3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return ok_all
+
+
+@jit_inline
+def _store(
+    out: FloatArray, k: int, s00: float, s01: float, s02: float, s11: float, s12: float,
+    s22: float,
+) -> None:
+    out[k, 0] = s00
+    out[k, 1] = s01
+    out[k, 2] = s02
+    out[k, 3] = s11
+    out[k, 4] = s12
+    out[k, 5] = s22
 
 
 def reference_rows(
