@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 from sensectl import simulate  # noqa: E402
 from sensectl.config import RunConfig  # noqa: E402
-from sensectl.core import information, kernels  # noqa: E402
+from sensectl.core import information, kernels, sensors  # noqa: E402
 from sensectl.initial_paths import random_path, straight_path  # noqa: E402
 from sensectl.planners import PlanningProblem, law_step, make_planner  # noqa: E402
 
@@ -109,6 +109,21 @@ def kernel_figures(quick: bool) -> Figures:
     cg = per_call(
         lambda: kernels.cre_cost_grad(ctrl, spline, 0.0, info, zero, noiseless), 10, batches
     )
+    per_model = {}
+    for name in sensors.NAMES:  # the CRE kernel with every marker of one sensor model
+        other = PlanningProblem.assemble(
+            n_ctrl=problem.n_ctrl, degree=problem.degree, markers=problem.markers,
+            models=sensors.codes([name] * problem.markers.shape[0]), R=problem.R, V=problem.V,
+            T=problem.T, M=problem.M, speed=problem.speed, energy_budget=problem.energy_budget,
+            cfg=cfg,
+        )
+        o_spline, o_spec = other.packed.spline, other.packed.information
+        per_model[f"cre_cost_grad_ms_{name}"] = 1e3 * per_call(
+            lambda o_spline=o_spline, o_spec=o_spec: kernels.cre_cost_grad(
+                ctrl, o_spline, 0.0, info, zero, o_spec
+            ),
+            10, batches,
+        )
     model = information.PathModel(problem.markers, problem.R_inv, problem.W, problem.speed)
 
     def reference() -> None:
@@ -131,6 +146,7 @@ def kernel_figures(quick: bool) -> Figures:
         "cre_cost_grad_ms": 1e3 * cre,
         "og_cost_grad_ms": 1e3 * og,
         "cg_cost_grad_ms": 1e3 * cg,
+        **per_model,
         "reference_cre_cost_grad_ms": 1e3 * ref,
         "cre_speedup_vs_reference": ref / cre,
         "planner_iteration_ms": 1e3 * iteration["cre"],
