@@ -322,6 +322,12 @@ class MarkersSection(BaseModel):
         default=1.0,
         description="Factor multiplying every entry of noise (> 0, dimensionless): "
                     "R = scale * diag(noise). Handy to sweep.")
+    keep_out: NonNegativeReal = Field(
+        default=_DEFAULTS.sensing.keep_out,
+        description="Radius [m] (>= 0) the pre-planning NLP keeps the path away from every "
+                    "marker whose measurement is singular there (range, bearing, relative "
+                    "bearing; not the squared range): their information grows without bound "
+                    "at the marker. 0 turns it off.")
 
     def resolved_models(self) -> tuple[str, ...]:
         """Each marker's model: ``models``, or ``model`` for every marker."""
@@ -757,6 +763,7 @@ class Scenario(BaseModel):
             sensing=SensingConfig(
                 markers=tuple((x, y) for x, y in m.positions),
                 models=m.resolved_models(),
+                keep_out=m.keep_out,
                 measurement_noise=tuple(m.scale * n for n in m.noise),
                 actuation_noise=(a.scale * a.noise[0], a.scale * a.noise[1])),
             **{name: _copy_section(getattr(self, name), config_type)

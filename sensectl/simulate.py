@@ -218,10 +218,16 @@ def _replan(loop: Loop, state: LoopState, log: RunLog) -> Advance:
     """One update of the task law at ``state`` (recorded in ``log``)."""
     problem = loop.problem
     tic = time.perf_counter()
-    step = law_step(
-        problem, loop.planner, state.ctrl, state.s, state.belief.mean,
-        ekf.information(state.belief.cov), state.energy_spent,
-    )  # fmt: skip
+    try:
+        step = law_step(
+            problem, loop.planner, state.ctrl, state.s, state.belief.mean,
+            ekf.information(state.belief.cov), state.energy_spent,
+        )  # fmt: skip
+    except np.linalg.LinAlgError:  # the predicted information is not finite
+        log.updates += 1
+        return Advance(state, f"the planner's predicted information is not finite at "
+                              f"t = {state.t:.3f} s (the plan passes through a marker whose "
+                              "range or bearing is singular there?)")
     log.planner_seconds += time.perf_counter() - tic
     log.updates += 1
     if not loop_step.finite(step.ctrl):

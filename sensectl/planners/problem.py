@@ -34,6 +34,7 @@ class PlanningProblem:
     nodes_per_span: int
     cfg: PlannerConfig
     packed: PackedSpecs
+    keep_out: float = 0.0  # [m] pre-planning keeps paths this far from range/bearing markers
 
     @property
     def knots(self) -> FloatArray:
@@ -80,6 +81,7 @@ class PlanningProblem:
             degree=path.degree,
             markers=np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2),
             models=sensors.codes(config.sensing.models),
+            keep_out=float(config.sensing.keep_out),
             R=np.diag(np.asarray(config.sensing.measurement_noise, dtype=float)),
             V=np.diag(np.asarray(config.sensing.actuation_noise, dtype=float)),
             T=unicycle.wheel_matrix(config.robot.wheel_radius, config.robot.wheel_base),
@@ -97,6 +99,7 @@ class PlanningProblem:
         markers: FloatArray,
         R: FloatArray,
         models: IntArray | None = None,
+        keep_out: float = 0.0,
         V: FloatArray,
         T: FloatArray,
         M: FloatArray,
@@ -106,8 +109,10 @@ class PlanningProblem:
     ) -> PlanningProblem:
         """The problem from its matrices (any symmetric positive-definite R, V and M).
 
-        markers (m, 2); R (m, m); V (2, 2); T (2, 2) the wheel matrix; M (2, 2) the energy
-        weight; the clamped uniform knots of ``n_ctrl`` control points of ``degree``.
+        markers (m, 2); R (m, m); models (m,) their sensor models (codes; None: squared
+        ranges); keep_out [m] the pre-planner's radius around range/bearing markers; V (2, 2);
+        T (2, 2) the wheel matrix; M (2, 2) the energy weight; the clamped uniform knots of
+        ``n_ctrl`` control points of ``degree``.
         """
         knots = bspline.clamped_uniform_knots(n_ctrl, degree)
         nodes_per_span = max(4, -(-cfg.quadrature_nodes // (n_ctrl - degree)))
@@ -141,6 +146,7 @@ class PlanningProblem:
             T=T,
             nodes_per_span=nodes_per_span,
             cfg=cfg,
+            keep_out=keep_out,
             packed=PackedSpecs(
                 tuple(spline), tuple(information), tuple(law),
                 tuple(information._replace(W=np.zeros((2, 2)))),

@@ -12,7 +12,11 @@ CRE's ||P^-1(t_f)||_mu, OG's ||P0^-1 + G_o||_mu), subject to what the task law k
 * **energy** (task 3): E(x_c, 0, 1) = E_bar (eq. 6 with dt/ds, the law's quadrature);
 * **flatness regularity** (task 2): the law drives U to zero, i.e. |gamma'(s)| >= delta_max
   where the potential vanishes; imposed at ``regularity_samples`` points of [0, 1] as
-  |gamma'(s_i)|^2 / delta_max^2 - 1 >= 0.
+  |gamma'(s_i)|^2 / delta_max^2 - 1 >= 0;
+* **keep-out** of the markers whose measurement is singular there (ranges and bearings, not
+  the paper's squared ranges): |gamma(s_i) - m|^2 / r_k^2 - 1 >= 0 at the same samples, r_k
+  = ``[markers] keep_out``. Their information grows without bound at the marker, and without
+  this the optimum runs the path through one.
 
 The gradients are exact (the compiled kernels'); the solver is scipy's SLSQP (measured against
 trust-constr on Table I: SLSQP reaches a higher J with ~150 evaluations in ~30 ms,
@@ -39,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sensectl.core import bspline, kernels
+from sensectl.core import bspline, kernels, sensors
 from sensectl.core.angles import wrap
 from sensectl.planners import Objective, Planner, PlanningProblem
 from sensectl.preplanning.law import law_preplan
@@ -75,6 +79,9 @@ class PreplanningNLP:
     q_hat: FloatArray  # (3,) q_hat(t0)
     info: FloatArray  # (3, 3) P0^{-1}
     regularity_samples: int
+    keep_out: float = 0.0  # [m] radius around markers whose measurement is singular there
+    _D0: FloatArray = field(init=False, repr=False)  # (samples, N): gamma(s_i) = D0 x_c
+    _avoid: FloatArray = field(init=False, repr=False)  # (k, 2) the markers kept out of
     _dp_dz: FloatArray = field(init=False, repr=False)  # (2N, 2N - 3), constant
     _D1: FloatArray = field(init=False, repr=False)  # (samples, N): gamma'(s_i) = D1 x_c
     _seen: dict[bytes, Objective | None] = field(init=False, repr=False, default_factory=dict)
@@ -90,7 +97,12 @@ class PreplanningNLP:
             dp[n + j, n + j - 3] = 1.0  # y_{j+1} = z[n + j - 3]
         self._dp_dz = dp
         grid = np.linspace(0.0, 1.0, self.regularity_samples)
-        self._D1 = bspline.dense_basis(self.problem.knots, self.problem.degree, grid, 1)[1]
+        basis = bspline.dense_basis(self.problem.knots, self.problem.degree, grid, 1)
+        self._D0 = basis[0]
+        self._D1 = basis[1]
+        info = self.problem.information
+        singular = [a for a, code in enumerate(info.models) if sensors.singular_at_marker(code)]
+        self._avoid = info.markers[singular] if self.keep_out > 0.0 else np.zeros((0, 2))
 
     @property
     def heading(self) -> FloatArray:
@@ -162,6 +174,24 @@ class PreplanningNLP:
         return np.asarray(dp @ self._dp_dz)
 
     @property
+    def has_keep_out(self) -> bool:
+        return bool(self._avoid.shape[0] > 0)
+
+    def keep_out_margin(self, z: FloatArray) -> FloatArray:
+        """|gamma(s_i) - m_k|^2 / r^2 - 1 at the samples, for each marker kept out, (k*S,)."""
+        g = self._D0 @ self.ctrl_of(z)  # (S, 2)
+        d = g[None, :, :] - self._avoid[:, None, :]  # (k, S, 2)
+        return np.asarray(((d**2).sum(axis=2) / self.keep_out**2 - 1.0).ravel())
+
+    def keep_out_jacobian(self, z: FloatArray) -> FloatArray:
+        g = self._D0 @ self.ctrl_of(z)
+        d = g[None, :, :] - self._avoid[:, None, :]  # (k, S, 2)
+        scale = 2.0 / self.keep_out**2
+        rows = [np.hstack([scale * dk[:, [0]] * self._D0, scale * dk[:, [1]] * self._D0])
+                for dk in d]
+        return np.asarray(np.vstack(rows) @ self._dp_dz)
+
+    @property
     def _delta2(self) -> float:
         return float(self.problem.cfg.delta_max) ** 2
 
@@ -183,6 +213,8 @@ class PreplanningNLP:
         slowest = self.slowest(ctrl)
         if not slowest >= (1.0 - BETWEEN_SAMPLES_RTOL) * delta_max:
             return f"min |gamma'| = {slowest:.3g} < delta_max = {delta_max:g} between the samples"
+        if self.has_keep_out and not self.keep_out_margin(z).min() >= -2.0 * ENERGY_RTOL:
+            return f"the path enters the keep-out radius ({self.keep_out:g} m) of a marker"
         if self.objective_at(ctrl) is None:
             return "J is not finite and positive"
         return ""
@@ -241,6 +273,10 @@ def solve(nlp: PreplanningNLP, start: FloatArray, max_iterations: int, tolerance
         {"type": "eq", "fun": nlp.energy_residual, "jac": nlp.energy_jacobian},
         {"type": "ineq", "fun": nlp.regularity, "jac": nlp.regularity_jacobian},
     ]
+    if nlp.has_keep_out:
+        constraints.append(
+            {"type": "ineq", "fun": nlp.keep_out_margin, "jac": nlp.keep_out_jacobian}
+        )
     bounds = [(0.0, None)] + [(None, None)] * (z0.size - 1)
     with _one_blas_thread():
         res: Any = minimize(
@@ -286,7 +322,7 @@ def nlp_preplan(
     """
     cfg = problem.cfg
     nlp = PreplanningNLP(problem, planner, np.asarray(q_hat, dtype=float), info,
-                         cfg.nlp_regularity_samples)
+                         cfg.nlp_regularity_samples, problem.keep_out)
     solves = [solve(nlp, start, cfg.nlp_max_iterations, cfg.nlp_tolerance) for start in starts]
     good = [r for r in solves if r.success]
     if not good:

@@ -72,7 +72,7 @@ def offline_optimum(
     """Solve the pre-planning NLP from each start; the best path known at t0 (module docstring)."""
     cfg = problem.cfg
     nlp = PreplanningNLP(problem, planner, np.asarray(q_hat, dtype=float), info,
-                         cfg.nlp_regularity_samples)
+                         cfg.nlp_regularity_samples, problem.keep_out)
     solves = [solve(nlp, s, cfg.nlp_max_iterations, cfg.nlp_tolerance) for s in start_paths]
     grid = np.linspace(0.0, 1.0, PATH_SAMPLES)
     basis = bspline.dense_basis(problem.knots, problem.degree, grid, 0)[0]

@@ -69,6 +69,11 @@ def depends_on_heading(code: int) -> bool:
     return code == RELATIVE_BEARING
 
 
+def singular_at_marker(code: int) -> bool:
+    """Whether model ``code``'s measurement is singular at the marker (ranges, bearings)."""
+    return int(code) != SQUARED_RANGE
+
+
 @jit_inline
 def is_angle(code: int) -> bool:
     """Whether model ``code`` measures an angle."""
