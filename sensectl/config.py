@@ -59,6 +59,9 @@ class PathConfig:
     degree: int = 3  # alpha
     energy: float = 15.46  # E_bar, eq. (6)
     energy_weight: tuple[float, float] = (0.01, 0.01)  # diag M (= r^2 I: rim speeds)
+    # M as given by energy_weight ("weights"), or r^2 I ("rim": energy in rim travel [m]) or I
+    # ("wheel": in wheel rotation [rad]) whatever the wheel radius
+    energy_units: Literal["weights", "rim", "wheel"] = "weights"
     initial: Literal["straight", "random"] = "straight"  # the optimising planners' first guess
     random_turn_std: float = 0.6  # [rad] std of the heading change between random control points
     random_turn_max: float = 1.2  # [rad] clip of that heading change (no cusps)
@@ -96,6 +99,9 @@ class PlannerConfig:
 class SimulationConfig:
     dt: float = 0.01  # [s] simulation and EKF step
     time_cap: float = 60.0  # [s] a run still moving then ends with status "timeout"
+    # how R and V are read: "intensity" (continuous time: a step of dt draws R/dt, V/dt) or
+    # "per_step" (the covariances of one sample: the continuous model uses R dt and V dt)
+    noise: Literal["intensity", "per_step"] = "intensity"
 
 
 @dataclass(frozen=True)

@@ -322,6 +322,11 @@ class MarkersSection(BaseModel):
         default=1.0,
         description="Factor multiplying every entry of noise (> 0, dimensionless): "
                     "R = scale * diag(noise). Handy to sweep.")
+    position_scale: PositiveReal = Field(
+        default=1.0,
+        description="Factor multiplying every marker position (> 0, dimensionless): the "
+                    "layout scaled about the origin, e.g. the spacing d of the paper's markers "
+                    "at (0, +-d). Handy to sweep.")
     keep_out: NonNegativeReal = Field(
         default=_DEFAULTS.sensing.keep_out,
         description="Radius [m] (>= 0) the pre-planning NLP keeps the path away from every "
@@ -416,6 +421,12 @@ class PathSection(BaseModel):
         default=_DEFAULTS.path.energy_weight,
         description="Diagonal of the energy weight M on (omega_R, omega_L) [m^2/rad^2] (> 0). "
                     "Not stated; M = r^2 I assumed (energy in rim speeds).")
+    energy_units: Literal["weights", "rim", "wheel"] = Field(
+        default=_DEFAULTS.path.energy_units,
+        description="The energy weight M of eq. (6): 'weights' (diag energy_weight, as given), "
+                    "'rim' (M = r^2 I: energy in rim travel [m], with the robot's wheel radius "
+                    "r) or 'wheel' (M = I: in wheel rotation [rad]). Lets a sweep over "
+                    "robot.wheel_radius keep either reading.")
     initial: Literal["straight", "random"] = Field(
         default=_DEFAULTS.path.initial,
         description="Initial guess of the optimising planners: 'straight' (along q_hat(t0)'s "
@@ -555,6 +566,13 @@ class SimulationSection(BaseModel):
         default=_DEFAULTS.simulation.time_cap,
         description="Cap on simulated time [s] (> 0): a run still moving then ends with "
                     "status 'timeout'.")
+    noise: Literal["intensity", "per_step"] = Field(
+        default=_DEFAULTS.simulation.noise,
+        description="How markers.noise (R) and actuation.noise (V) are read: 'intensity' "
+                    "(continuous-time intensities: a step of dt draws covariance R / dt and "
+                    "V / dt; the only reading under which the EKF matches eq. 7 as dt -> 0) or "
+                    "'per_step' (the covariances of one sample: a step draws R and V, and the "
+                    "planner's continuous model uses R dt and V dt). The paper does not say.")
 
 
 _SECTIONS: dict[str, type[BaseModel]] = {
@@ -761,7 +779,8 @@ class Scenario(BaseModel):
         return RunConfig(
             seed=self.seed,
             sensing=SensingConfig(
-                markers=tuple((x, y) for x, y in m.positions),
+                markers=tuple((m.position_scale * x, m.position_scale * y)
+                              for x, y in m.positions),
                 models=m.resolved_models(),
                 keep_out=m.keep_out,
                 measurement_noise=tuple(m.scale * n for n in m.noise),

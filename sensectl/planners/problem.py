@@ -74,18 +74,26 @@ class PlanningProblem:
 
     @staticmethod
     def from_config(config: RunConfig) -> PlanningProblem:
-        """The problem of a run configuration: R = diag, V = diag, M = diag, T from r and b."""
+        """The problem of a run configuration: R = diag, V = diag, M = diag, T from r and b.
+
+        The noise matrices are the continuous-time intensities: with ``[simulation] noise =
+        "per_step"`` the given R and V are one sample's covariances at step dt, so the
+        intensities are R dt and V dt. M follows ``[path] energy_units``.
+        """
         path = config.path
+        per_step = config.simulation.dt if config.simulation.noise == "per_step" else 1.0
+        r = config.robot.wheel_radius
+        weights = {"weights": path.energy_weight, "rim": (r * r, r * r), "wheel": (1.0, 1.0)}
         return PlanningProblem.assemble(
             n_ctrl=path.control_points,
             degree=path.degree,
             markers=np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2),
             models=sensors.codes(config.sensing.models),
             keep_out=float(config.sensing.keep_out),
-            R=np.diag(np.asarray(config.sensing.measurement_noise, dtype=float)),
-            V=np.diag(np.asarray(config.sensing.actuation_noise, dtype=float)),
+            R=per_step * np.diag(np.asarray(config.sensing.measurement_noise, dtype=float)),
+            V=per_step * np.diag(np.asarray(config.sensing.actuation_noise, dtype=float)),
             T=unicycle.wheel_matrix(config.robot.wheel_radius, config.robot.wheel_base),
-            M=np.diag(np.asarray(path.energy_weight, dtype=float)),
+            M=np.diag(np.asarray(weights[path.energy_units], dtype=float)),
             speed=float(config.robot.speed),
             energy_budget=float(path.energy),
             cfg=config.planner,

@@ -3,12 +3,16 @@ fixed noise-free path as dt -> 0 (the continuous-intensity noise convention)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from sensectl.config import RunConfig
 from sensectl.core import bspline, ekf, information, unicycle
 from sensectl.core import markers as mk
 from sensectl.core.ekf import Belief
+from sensectl.planners import PlanningProblem
 
 ATOL_ALGEBRA = 1e-12  # identical algebra up to rounding
 RTOL_RICCATI = 0.01  # issue target at dt = 0.01
@@ -48,16 +52,25 @@ def test_update_wraps_heading() -> None:
     assert -np.pi < new.mean[2] <= np.pi
 
 
-def _ekf_information_along_path(dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Run the EKF covariance along a fixed spline at v = 1 with noise-free measurements."""
+def _ekf_information_along_path(
+    dt: float, reading: str = "intensity"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run the EKF covariance along a fixed spline at v = 1 with noise-free measurements.
+
+    ``reading``: how R = V = 0.9 I are read (``[simulation] noise``). The EKF gets, as the
+    closed loop does, the per-step covariances of the planning problem's intensities
+    (``PlanningProblem.from_config``: R, V as given, or R dt, V dt per step); eq. (7) is
+    integrated with those intensities.
+    """
     knots = bspline.clamped_uniform_knots(6, 3)
     ctrl = np.array(
         [[-10.0, 0.0], [-8.0, 0.5], [-6.0, -1.0], [-4.0, -2.5], [-3.0, -4.0], [-2.5, -5.0]]
     )
-    T = unicycle.wheel_matrix(0.1, 0.5)
-    V = 0.9 * np.eye(2)
-    R = 0.9 * np.eye(2)
-    markers = np.array([[0.0, 1.0], [0.0, -1.0]])
+    config = RunConfig()
+    config = replace(config, simulation=replace(config.simulation, dt=dt, noise=reading))
+    problem = PlanningProblem.from_config(config)
+    T, V, R = problem.T, problem.V, problem.R  # the intensities
+    markers = problem.markers
     P0 = 0.16 * np.eye(3)
 
     def point(s: float) -> np.ndarray:
@@ -86,6 +99,24 @@ def _ekf_information_along_path(dt: float) -> tuple[np.ndarray, np.ndarray]:
     model = information.PathModel(markers=markers, R_inv=np.linalg.inv(R), W=T @ V @ T.T, speed=1.0)
     ref = information.cre_information_ivp(ctrl, knots, 3, 0.0, np.linalg.inv(P0), model)
     return np.linalg.inv(belief.cov), ref
+
+
+def test_per_step_reading_draws_the_given_covariances_per_step() -> None:
+    """With ``noise = "per_step"`` a step of dt draws R and V themselves: the intensities the
+    planner uses are R dt and V dt, and the loop divides them by the step again."""
+    config = RunConfig()
+    for dt in (0.02, 0.01):
+        per_step = replace(config, simulation=replace(config.simulation, dt=dt,
+                                                      noise="per_step"))
+        problem = PlanningProblem.from_config(per_step)
+        np.testing.assert_allclose(problem.R / dt, np.diag(config.sensing.measurement_noise))
+        np.testing.assert_allclose(problem.V / dt, np.diag(config.sensing.actuation_noise))
+
+
+def test_ekf_information_matches_riccati_equation_in_the_per_step_reading() -> None:
+    Y, ref = _ekf_information_along_path(0.01, "per_step")
+    lam, lam_ref = np.linalg.eigvalsh(Y), np.linalg.eigvalsh(ref)
+    assert float(np.max(np.abs(lam - lam_ref) / lam_ref)) < RTOL_RICCATI
 
 
 def test_ekf_information_matches_riccati_equation_and_converges() -> None:

@@ -29,7 +29,8 @@ RTOL = 1e-12
 SIX_DIGITS_RTOL = 1e-5
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-SHIPPED = ("table1", "fig2", "quick", "noise-sweep", "ablation", "sensors", "criteria")
+SHIPPED = ("table1", "fig2", "quick", "noise-sweep", "ablation", "sensors", "criteria",
+           "paper-assumptions")
 
 
 def table1_dict() -> dict[str, Any]:
