@@ -20,6 +20,10 @@ from sensectl.core import bspline, tasks
 FloatArray = NDArray[np.float64]
 
 
+class InfeasibleBudget(ValueError):
+    """No path of the requested shape spends exactly the energy budget."""
+
+
 def _energy(
     ctrl: FloatArray, knots: FloatArray, degree: int, T_inv: FloatArray, M: FloatArray
 ) -> float:
@@ -67,6 +71,14 @@ def random_path(
         hi *= 2.0
     while excess(lo) > 0.0 and lo > 1e-9:
         lo *= 0.1
+    if excess(lo) > 0.0:
+        # the turns of the polygon cost energy whatever its size (turning on the spot does):
+        # no scale spends exactly the budget
+        raise InfeasibleBudget(
+            f"the energy budget {path.energy:g} cannot pay for the random path's turns at any "
+            f"size (they alone cost {excess(lo) + path.energy:.4g}): raise path.energy, or "
+            "use energy units in which turning is cheaper"
+        )
     from scipy.optimize import brentq  # imported here: 0.3 s of start-up otherwise
 
     scale = brentq(excess, lo, hi, xtol=1e-12, rtol=1e-12)

@@ -309,7 +309,11 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
                     break
                 _record(log, state)
     except (np.linalg.LinAlgError, FloatingPointError) as exc:
-        status, reason = "diverged", f"{type(exc).__name__}: {exc}"
+        status, reason = "diverged", (
+            f"{type(exc).__name__} at t = {state.t:.3f} s ({exc}): a matrix of the run is not "
+            "finite or singular (e.g. the planner's predicted information: eq. (7)'s fixed-step "
+            "RK4 is unstable for a large heading noise, raise planner.horizon_steps)"
+        )
 
     timeseries = log.timeseries()
     replanning = timeseries["energy"] < (1.0 - FINAL_PLAN_FRACTION) * problem.energy_budget

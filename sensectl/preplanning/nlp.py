@@ -105,6 +105,11 @@ class PreplanningNLP:
         self._avoid = info.markers[singular] if self.keep_out > 0.0 else np.zeros((0, 2))
 
     @property
+    def dp_dz(self) -> FloatArray:
+        """d p / d z (2N, 2N - 3), p = (x_1 .. x_N, y_1 .. y_N): constant."""
+        return self._dp_dz
+
+    @property
     def heading(self) -> FloatArray:
         return np.array([math.cos(self.q_hat[2]), math.sin(self.q_hat[2])])
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,6 +32,8 @@ SAME_PATH_DISTANCE = 0.01
 PATH_SAMPLES = 200
 #: What each start is, by its index.
 START_KINDS = ("straight", "seed random path", "random path")
+#: An endpoint-constrained path ends within this distance [m] of its target.
+END_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -106,3 +109,48 @@ def offline_optimum(
         **{f"ctrl_y_{j + 1}": ctrls[:, j, 1] for j in range(n)},
     }
     return Optimum(best_value, best_ctrl, len(representatives), table)
+
+
+def endpoint_optimum(
+    problem: PlanningProblem,
+    planner: Planner,
+    q_hat: FloatArray,
+    info: FloatArray,
+    target: FloatArray,
+    start_paths: list[FloatArray],
+) -> tuple[float, FloatArray | None]:
+    """The best J at t0 over paths that end at ``target`` (2,): the pre-planning NLP with the
+    last control point (the clamped spline's end) fixed there, solved from each start.
+
+    Returns (J, control points (N, 2)), (NaN, None) when no start converges to a feasible path.
+    What it answers: how much information a path that ends where the paper's do gives up
+    against the unconstrained optimum (``README``, "Path shapes").
+    """
+    from scipy.optimize import minimize
+
+    cfg = problem.cfg
+    nlp = PreplanningNLP(problem, planner, np.asarray(q_hat, dtype=float), info,
+                         cfg.nlp_regularity_samples, problem.keep_out)
+    n = problem.n_ctrl
+    dp = nlp.dp_dz
+    end_rows = np.vstack([dp[n - 1], dp[2 * n - 1]])  # d(x_N, y_N)/dz
+    goal = np.asarray(target, dtype=float)
+    constraints = [
+        {"type": "eq", "fun": nlp.energy_residual, "jac": nlp.energy_jacobian},
+        {"type": "ineq", "fun": nlp.regularity, "jac": nlp.regularity_jacobian},
+        {"type": "eq", "fun": lambda z: nlp.ctrl_of(z)[-1] - goal, "jac": lambda z: end_rows},
+    ]
+    best_value, best_ctrl = math.nan, None
+    for start in start_paths:
+        z0 = nlp.z_of(np.asarray(start, dtype=float))
+        bounds = [(0.0, None)] + [(None, None)] * (z0.size - 1)
+        res: Any = minimize(nlp.cost, z0, jac=True, method="SLSQP", bounds=bounds,
+                            constraints=constraints,
+                            options={"maxiter": cfg.nlp_max_iterations, "ftol": cfg.nlp_tolerance})
+        ctrl = nlp.ctrl_of(np.asarray(res.x, dtype=float))
+        obj = nlp.objective_at(ctrl)
+        feasible = (res.success and obj is not None and not nlp.violation(ctrl)
+                    and float(np.abs(ctrl[-1] - goal).max()) <= END_TOLERANCE)
+        if feasible and obj is not None and not obj.value <= best_value:
+            best_value, best_ctrl = obj.value, ctrl
+    return best_value, best_ctrl

@@ -215,3 +215,19 @@ def test_the_solve_does_not_depend_on_the_process_blas_threads() -> None:
             results.append(solve(fresh, start, 300, 1e-9))
     np.testing.assert_array_equal(results[0].ctrl, results[1].ctrl)
     assert results[0].value == results[1].value
+
+
+def test_an_endpoint_constrained_optimum_ends_there_and_is_bounded_by_the_free_one() -> None:
+    from sensectl.preplanning.optimum import END_TOLERANCE, endpoint_optimum
+
+    config, problem, nlp = _setup("table1", "cre")
+    straight = _straight(config, problem)
+    starts = [straight, _random(config, problem, 0), _random(config, problem, 1)]
+    target = np.array([-2.875, -4.727])  # where the paper's CRE path ends
+    value, ctrl = endpoint_optimum(problem, nlp.planner, nlp.q_hat, nlp.info, target, starts)
+    assert ctrl is not None and np.isfinite(value)
+    end = bspline.evaluate(ctrl, problem.knots, problem.degree, np.array([1.0]))[0]
+    assert float(np.abs(end - target).max()) <= END_TOLERANCE
+    assert not nlp.violation(ctrl)
+    free = max(solve(nlp, s, 300, 1e-9).value for s in starts)
+    assert value < free
