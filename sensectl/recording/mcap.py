@@ -23,6 +23,9 @@ Topics
 ``/tf``              ``foxglove.FrameTransforms``, with ``/scene``: frames ``robot`` (truth) and
                      ``robot_estimate`` in ``world`` (for the 3D panel's follow mode and axes)
 
+Colours (:mod:`sensectl.palette`): the planner's own colour for its paths, planned spline and
+control points; neutral and yellow roles for truth, estimate and markers (a dark background).
+
 A metadata record named ``sensectl`` holds scenario, planner, seed, status, version (and any
 other key the caller passes, e.g. a sweep point's parameters).
 
@@ -60,6 +63,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 from numpy.typing import NDArray
 
+from sensectl import palette
 from sensectl.recording import (
     atomic_output,
     covariance_ellipses,
@@ -85,13 +89,26 @@ COMPRESSION = CompressionType.ZSTD
 #: every column is in ``plan.parquet``).
 PLAN_FIELDS = ("pred_lambda_min", "pred_lambda_max", "cost")
 
-_TRUTH_FAINT = Color(r=0.18, g=0.63, b=0.26, a=0.6)
-_ESTIMATE_FAINT = Color(r=0.12, g=0.47, b=0.71, a=0.6)
-_COVARIANCE = Color(r=1.0, g=0.5, b=0.05, a=1.0)
-_PLAN = Color(r=0.58, g=0.40, b=0.74, a=1.0)
-_PLAN_FAINT = Color(r=0.58, g=0.40, b=0.74, a=0.45)
-_MARKER = Color(r=0.84, g=0.15, b=0.16, a=1.0)
-_GREY = Color(r=0.6, g=0.6, b=0.6, a=0.7)
+
+
+def _color(rgb: tuple[int, int, int], alpha: float = 1.0) -> Color:
+    """A Foxglove colour from RGB 0-255 (:mod:`sensectl.palette`) and an alpha in [0, 1]."""
+    r, g, b = rgb
+    return Color(r=r / 255.0, g=g / 255.0, b=b / 255.0, a=alpha)
+
+
+# Colours (sensectl.palette): the roles, and the planner's colour for its paths and plan.
+_TRUTH_FAINT = _color(palette.RECORDING_TRUTH, 0.6)
+_ESTIMATE_FAINT = _color(palette.RECORDING_ESTIMATE, 0.6)
+_COVARIANCE = _color(palette.RECORDING_ESTIMATE, 0.8)
+_MARKER = _color(palette.RECORDING_MARKER)
+_GREY = _color(palette.RECORDING_GREY, 0.7)
+
+
+def _plan_colors(result: RunResult) -> tuple[Color, Color]:
+    """The run's planner colour, opaque and faint (the pre-planned path, the control polygon)."""
+    rgb = palette.planner_rgb(str(result.summary.get("planner", "")))
+    return _color(rgb), _color(rgb, 0.45)
 
 
 def write_mcap(result: RunResult, path: Path, metadata: Mapping[str, str]) -> None:
@@ -300,10 +317,11 @@ def _write_static_map(out: _Stream, result: RunResult, t0_ns: int) -> None:
             )
         )
     entities.append(marker_entity)
+    plan_color, plan_faint = _plan_colors(result)
     for name, ctrl, color in (
         ("path/initial", result.initial_ctrl, _GREY),
-        ("path/preplanned", result.preplanned_ctrl, _PLAN_FAINT),
-        ("path/final", result.final_ctrl, _PLAN),
+        ("path/preplanned", result.preplanned_ctrl, plan_faint),
+        ("path/final", result.final_ctrl, plan_color),
     ):
         entity = SceneEntity(frame_id=FRAME, id=name)
         _add_line(entity, color, 0.03, sample_splines(result.knots, result.degree, ctrl))
@@ -325,6 +343,7 @@ def _write_scene(out: _Stream, result: RunResult, t_ns: NDArray[np.int64]) -> No
     """At ~SCENE_RATE Hz: ``/scene`` (covariance ellipse, latest planned spline, control points)
     and ``/tf`` (frames ``robot`` and ``robot_estimate`` in ``world``)."""
     ts, plan = result.timeseries, result.plan
+    plan_color, plan_faint = _plan_colors(result)
     t = np.asarray(ts["t"], dtype=np.float64)
     n = len(t)
     dt = float(np.median(np.diff(t))) if n > 1 else 1.0
@@ -357,11 +376,11 @@ def _write_scene(out: _Stream, result: RunResult, t_ns: NDArray[np.int64]) -> No
     positions: list[Vector3] = []
     if has_plan:
         spline = update.entities.add(frame_id=FRAME, id="plan/spline")
-        lines.append((_add_line(spline, _PLAN, 0.04), spline_bytes))
+        lines.append((_add_line(spline, plan_color, 0.04), spline_bytes))
         points = update.entities.add(frame_id=FRAME, id="plan/control_points")
-        lines.append((_add_line(points, _PLAN_FAINT, 0.015), poly_bytes))
+        lines.append((_add_line(points, plan_faint, 0.015), poly_bytes))
         for _ in range(ctrl.shape[1]):
-            sphere = points.spheres.add(size=Vector3(x=0.16, y=0.16, z=0.16), color=_PLAN)
+            sphere = points.spheres.add(size=Vector3(x=0.16, y=0.16, z=0.16), color=plan_color)
             sphere.pose.orientation.w = 1.0
             positions.append(sphere.pose.position)
     stamps = [entity.timestamp for entity in update.entities]

@@ -34,18 +34,24 @@ Entity paths
 ``metadata``                      TextDocument, static: scenario, planner, seed, version, status
 ``__properties/sensectl``         recording property with the same key-value pairs
 
+Colours come from :mod:`sensectl.palette`: the planner's own colour (the same as in the
+report's figures) for the plan, the reference paths, the planner's prediction and cost and the
+energy spent; neutral and yellow roles for truth, estimate and markers (a dark background).
+
 Reading back (tests): ``rerun.chunk.RrdReader(path)`` -- ``rerun.dataframe`` and
 ``rr.recording.load_recording`` no longer exist in 0.41 -- and ``rerun rrd verify``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import shutil
 import subprocess
 import sys
-from collections.abc import Callable, Iterable, Mapping
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, cast
 
@@ -56,6 +62,7 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 from rerun.error_utils import catch_and_log_exceptions
 
+from sensectl import palette
 from sensectl.recording import (
     RRD_NAME,
     RecordingError,
@@ -85,13 +92,19 @@ BLOCK_ROWS = 200
 #: Length [m] of the drawn heading arrows.
 ARROW_LENGTH = 0.5
 
-_TRUTH = (46, 160, 67)
-_ESTIMATE = (31, 119, 180)
-_COVARIANCE = (255, 127, 14)
-_PLAN = (148, 103, 189)
-_MARKER = (214, 39, 40)
-_GREY = (150, 150, 150)
-_ERR_X, _ERR_Y, _ERR_THETA = (227, 119, 194), (23, 190, 207), (188, 189, 34)
+# Colours (sensectl.palette): the roles; the planner's own colour for its plan, its
+# predictions, its cost and the energy it spends.
+_TRUTH = palette.RECORDING_TRUTH
+_ESTIMATE = palette.RECORDING_ESTIMATE
+_COVARIANCE = (*palette.RECORDING_ESTIMATE, 200)
+_MARKER = palette.RECORDING_MARKER
+_GREY = palette.RECORDING_GREY
+_ERR_X, _ERR_Y, _ERR_THETA = palette.RECORDING_ERRORS
+
+
+def _plan_color(result: RunResult) -> tuple[int, int, int]:
+    """The run's planner colour (RGB 0-255)."""
+    return palette.planner_rgb(str(result.summary.get("planner", "")))
 
 
 def write_rrd(result: RunResult, path: Path, metadata: Mapping[str, str]) -> None:
@@ -120,11 +133,52 @@ def write_rrd(result: RunResult, path: Path, metadata: Mapping[str, str]) -> Non
             rec.disconnect()
 
 
+class DamagedRecordingError(RecordingError):
+    """``recording.rrd`` exists but does not read back (truncated, or not a Rerun file)."""
+
+
+def _rrd_problem(path: Path) -> str | None:
+    """Why ``path`` is not a whole Rerun recording, or ``None``: Rerun's own reader must open it
+    without the warning it gives a file with no footer (a truncated one). The reader's log line
+    on stderr is silenced (the caller words the problem)."""
+    try:
+        from rerun.chunk import RrdReader
+    except ImportError:  # an SDK without the reader: let the viewer judge
+        return None
+    with warnings.catch_warnings(record=True) as caught, _stderr_silenced():
+        warnings.simplefilter("always")
+        try:
+            entries = RrdReader(path).recordings()
+        except Exception as exc:  # noqa: BLE001 - any failure to read is the answer
+            return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if any("footer" in str(w.message) or "truncated" in str(w.message) for w in caught):
+        return "truncated: it has no footer"
+    if not entries:
+        return "it holds no recording"
+    return None
+
+
+@contextlib.contextmanager
+def _stderr_silenced() -> Iterator[None]:
+    """Point file descriptor 2 at /dev/null for the block (native code logs there)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def view(run_dir: Path) -> None:
     """Spawn the Rerun viewer on ``run_dir/recording.rrd`` (returns at once).
 
     Raises
     ------
+    DamagedRecordingError
+        If the file does not read back (truncated, or not a Rerun recording).
     RecordingError
         If the file is missing, if no display is available (Linux without ``DISPLAY`` or
         ``WAYLAND_DISPLAY``: the message says how to view it elsewhere or in a browser), or if
@@ -134,6 +188,12 @@ def view(run_dir: Path) -> None:
     if not path.is_file():
         raise RecordingError(
             f"no Rerun recording at {path} (was the run made with --no-record, or not finished?)"
+        )
+    problem = _rrd_problem(path)
+    if problem is not None:
+        raise DamagedRecordingError(
+            f"{path} is damaged ({problem}); to write it again, delete {Path(run_dir)} and run "
+            "the command that made it again (the other runs are kept)"
         )
     if (
         platform.system() == "Linux"
@@ -268,6 +328,7 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
 
     _log_metadata(rec, meta)
     _log_static_map(rec, result)
+    plan_color = _plan_color(result)
 
     # Poses and trails, per step.
     for who, color, xs, ys, th in (
@@ -299,15 +360,17 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
     per_shown.send_strips(
         "map/plan/spline", *_flat(sample_splines(result.knots, result.degree, ctrl))
     )
-    rec.log("map/plan/spline", rr.LineStrips2D.from_fields(colors=_PLAN, radii=0.02), static=True)
+    rec.log("map/plan/spline", rr.LineStrips2D.from_fields(colors=plan_color, radii=0.02),
+            static=True)
     per_shown.send_points("map/plan/control_points", ctrl)
     rec.log(
-        "map/plan/control_points", rr.Points2D.from_fields(colors=_PLAN, radii=0.08), static=True
+        "map/plan/control_points", rr.Points2D.from_fields(colors=plan_color, radii=0.08),
+        static=True,
     )
     per_shown.send_strips("map/plan/control_polygon", *_flat(ctrl))
     rec.log(
         "map/plan/control_polygon",
-        rr.LineStrips2D.from_fields(colors=(*_PLAN, 110), radii=0.008),
+        rr.LineStrips2D.from_fields(colors=(*plan_color, 110), radii=0.008),
         static=True,
     )
 
@@ -320,19 +383,20 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
              ts[f"info_lambda_{which}"], per_step),
             (f"plots/info_lambda_{which}/filter", f"λ_{which}(P⁻¹) filter", _ESTIMATE,
              ts[f"filter_info_lambda_{which}"], per_step),
-            (f"plots/info_lambda_{which}/predicted", f"λ_{which} predicted by the planner", _PLAN,
-             plan[f"pred_lambda_{which}"], per_update),
+            (f"plots/info_lambda_{which}/predicted", f"λ_{which} predicted by the planner",
+             plan_color, plan[f"pred_lambda_{which}"], per_update),
         ]  # fmt: skip
     series += [
         ("plots/error/x", "x̂ − x [m]", _ERR_X, ts["x_hat"] - ts["x"], per_step),
         ("plots/error/y", "ŷ − y [m]", _ERR_Y, ts["y_hat"] - ts["y"], per_step),
         ("plots/error/theta", "θ̂ − θ [rad]", _ERR_THETA, err_theta, per_step),
-        ("plots/energy/spent", "energy spent", _COVARIANCE, ts["energy"], per_step),
+        ("plots/energy/spent", "energy spent", plan_color, ts["energy"], per_step),
         ("plots/energy/budget", "budget Ē", _GREY, np.full(n, float(result.energy_budget)),
          per_step),
     ]  # fmt: skip
     if _has_cost(result):
-        series.append(("plots/planner/cost", "planner cost", _PLAN, plan["cost"], per_update))
+        series.append(("plots/planner/cost", "planner cost", plan_color, plan["cost"],
+                       per_update))
     for entity, name, color, values, timeline in series:
         values = np.asarray(values, dtype=np.float64)
         if timeline is per_update and not np.isfinite(values).any():
@@ -371,10 +435,11 @@ def _log_static_map(rec: rr.RecordingStream, result: RunResult) -> None:
         ),
         static=True,
     )
+    plan_color = _plan_color(result)
     for name, ctrl, color in (
         ("initial", result.initial_ctrl, (*_GREY, 160)),
-        ("preplanned", result.preplanned_ctrl, (*_PLAN, 140)),
-        ("final", result.final_ctrl, (*_PLAN, 255)),
+        ("preplanned", result.preplanned_ctrl, (*plan_color, 140)),
+        ("final", result.final_ctrl, (*plan_color, 255)),
     ):
         rec.log(
             f"map/paths/{name}",

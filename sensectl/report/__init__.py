@@ -2,11 +2,21 @@
 
 ``build_report(DIR)`` reads ``DIR`` through :func:`sensectl.results.load` and writes::
 
-    DIR/report/report.md      Markdown, figures linked as figures/*.png
-    DIR/report/report.html    self-contained (inline CSS, figures as base64 PNG)
+    DIR/report/report.md      Markdown, figures linked (figures/NAME.png, or .svg)
+    DIR/report/report.html    self-contained (inline CSS, figures embedded as base64)
     DIR/report/report.json    every number of the report (what ``--format json`` prints)
     DIR/report/stats.csv      one row per (metric, planner a, planner b[, grid point])
-    DIR/report/figures/*.png
+    DIR/report/figures/NAME.{png,pdf,svg}   each figure in each format asked, at the first width
+    DIR/report/figures/NAME.csv             the numbers the figure draws
+    DIR/report/figures/WIDTH/NAME.*         the same figures at each further width
+    DIR/report/tables/NAME.tex              booktabs + siunitx tables; tables.tex inputs them all
+
+Figures per grid point (suffix ``_<point>`` on a grid): ``fig1`` (one seed, every planner),
+``lambda_min_seed`` (λmin(P⁻¹)(t) of that seed, planners overlaid), ``lambda_min_band`` (median
+and IQR over the seeds; with two ok runs of a planner or more), ``fig2`` and ``fig2_actual``
+(box plots, runs paired by seed); on a grid also ``trend_<metric>[_<param>]`` (medians with
+bootstrap intervals). Tables: ``table1``, ``medians``, ``preplanning`` (when recorded),
+``nees``, ``comparisons`` (suffix ``_<point>``), and on a grid ``grid_<metric>``.
 
 The whole folder is built in a temporary folder next to it and then swapped in, so a reader
 never sees a half-written report. Only runs with status ``ok`` enter the statistics; the others
@@ -22,8 +32,8 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -31,13 +41,17 @@ import numpy as np
 import pandas as pd
 
 from sensectl import results
-from sensectl.report import figures, render, stats
+from sensectl.report import figures, latex, render, stats
+from sensectl.report.blocks import Block
 from sensectl.runresult import SUMMARY_COLUMNS
 
-__all__ = ["ReportError", "ReportOutput", "build_report", "FORMATS"]
+__all__ = ["FORMATS", "FigureOptions", "ReportError", "ReportOutput", "build_report"]
 
 FORMATS = ("md", "html", "json")
 FIGURES_DIR = "figures"
+TABLES_DIR = "tables"
+#: The LaTeX document that inputs every table (``pdflatex tables.tex`` in ``tables/``).
+TABLES_PREVIEW = "tables.tex"
 STATS_CSV = "stats.csv"
 #: Relative tolerance of "this scenario is the paper's Table I set-up".
 TABLE1_RTOL = 1e-9
@@ -60,15 +74,57 @@ _STATUSES = ("ok", "timeout", "diverged", "failed")
 
 
 class ReportError(Exception):
-    """The folder cannot be reported on (a one-line message says why)."""
+    """The folder cannot be reported on, or an option is wrong (a one-line message says why)."""
+
+
+@dataclass(frozen=True)
+class FigureOptions:
+    """Which figure files to write: formats (of ``figures.FIGURE_FORMATS``) and widths.
+
+    The report shows (Markdown links, HTML embeds) the PNG, or the SVG when only vector
+    formats are asked; when neither PNG nor SVG is asked the PNG is written all the same.
+    """
+
+    formats: tuple[str, ...] = ("png",)
+    widths: tuple[figures.Width, ...] = field(
+        default=(figures.Width("page", figures.NAMED_WIDTHS["page"]),))
+
+    @classmethod
+    def parse(cls, formats: str | Sequence[str] = "png", widths: str = "page") -> FigureOptions:
+        """From the command line's text (``"png,pdf,svg"``, ``"column,page"``, ``"4.5"``).
+
+        Raises
+        ------
+        ReportError
+            On an unknown format or a bad width.
+        """
+        try:
+            fmts = figures.parse_formats(formats if isinstance(formats, str)
+                                         else ",".join(formats))
+            return cls(fmts, figures.parse_widths(widths))
+        except ValueError as exc:
+            raise ReportError(str(exc)) from None
+
+    @property
+    def shown(self) -> str:
+        """The format the Markdown and HTML reports show."""
+        return "svg" if "svg" in self.formats and "png" not in self.formats else "png"
+
+    @property
+    def written(self) -> tuple[str, ...]:
+        """Every format written (those asked, and the shown one), in a fixed order."""
+        wanted = {*self.formats, self.shown}
+        return tuple(f for f in figures.FIGURE_FORMATS if f in wanted)
 
 
 @dataclass(frozen=True)
 class ReportOutput:
-    """What :func:`build_report` wrote: the file asked for, and the report's numbers."""
+    """What :func:`build_report` wrote: the file asked for, the report's numbers, and notes for
+    the user about the folder (damaged runs left out, a summary table rebuilt)."""
 
     path: Path
     data: dict[str, Any]
+    notes: tuple[str, ...] = ()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -192,17 +248,42 @@ def _section(point: str | None, values: dict[str, Any], runs: pd.DataFrame,
     )
 
 
-def _read(path: Path) -> pd.DataFrame | None:
+def _read(path: Path, columns: Sequence[str] | None = None) -> pd.DataFrame | None:
     try:
-        return pd.read_parquet(path)
+        return pd.read_parquet(path, columns=None if columns is None else list(columns))
     except (OSError, ValueError):
         return None
 
 
+def _write_figure(work: Path, stem: str, build: Callable[[float], figures.Plot], caption: str,
+                  options: FigureOptions) -> render.FigureRef:
+    """Build the figure at each width and write it in each format, its data as CSV once.
+
+    Files: ``figures/<stem>.<fmt>`` at the first width, ``figures/<width>/<stem>.<fmt>`` at the
+    others, ``figures/<stem>.csv``.
+    """
+    files: list[str] = []
+    data: pd.DataFrame | None = None
+    for k, width in enumerate(options.widths):
+        plot = build(width.inches)
+        folder = FIGURES_DIR if k == 0 else f"{FIGURES_DIR}/{width.label}"
+        rels = [f"{folder}/{stem}.{fmt}" for fmt in options.written]  # png first
+        figures.save_all(plot.figure, [work / rel for rel in rels])
+        files.extend(rels)
+        if data is None:
+            data = plot.data
+    csv = f"{FIGURES_DIR}/{stem}.csv"
+    assert data is not None
+    data.to_csv(work / csv, index=False)
+    shown = f"{FIGURES_DIR}/{stem}.{options.shown}"
+    return render.FigureRef(shown, caption, (*(f for f in files if f != shown), csv))
+
+
 def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame,
                      planners: tuple[str, ...], scenario: Mapping[str, Any], seed: int,
-                     work: Path) -> tuple[render.FigureRef, ...]:
-    """Fig. 1 (one seed, every planner) and the two Fig. 2 box plots of one grid point."""
+                     work: Path, options: FigureOptions) -> tuple[render.FigureRef, ...]:
+    """Fig. 1, λmin(P⁻¹)(t) of one seed and over the seeds, and the Fig. 2 box plots of one
+    grid point."""
     suffix = "" if point is None else f"_{point}"
     where = "" if point is None else f" at {point}"
     seeds = sorted(int(k) for k in pd.unique(runs["seed"]))
@@ -217,57 +298,166 @@ def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame
                                            _read(optimum) if optimum.exists() else None))
     markers = np.asarray(_get(scenario, "markers.positions") or [], float).reshape(-1, 2)
     degree = int(_get(scenario, "path.degree") or 3)
-    name = f"{FIGURES_DIR}/fig1{suffix}.png"
-    figures.save_png(figures.fig1(traces, markers, degree, f"seed {chosen}{where}"), work / name)
-    refs = [render.FigureRef(
-        name, f"Fig. 1{where}, seed {chosen}: trajectories per planner (true: thick black, "
-              "estimate: red, initial guess: dotted, path at the start of motion: thin blue, "
-              "final B-spline: thick blue, the best local optimum at t0 where it was computed: "
-              "dashed green, markers: triangles); estimation errors; λmin(P⁻¹) "
-              "over time (consistent: one line style per planner; the filter's own: dotted).")]
+    refs = [_write_figure(
+        work, f"fig1{suffix}",
+        lambda w: figures.fig1(traces, markers, degree, w, f"seed {chosen}{where}"),
+        f"Fig. 1{where}, seed {chosen}: trajectories per planner (true: black, estimate: grey, "
+        "initial guess: dotted grey; in the planner's colour: the path at the start of motion "
+        "(thin), the final B-spline (thick), the best local optimum at t0 where it was "
+        "computed (dashed); markers: triangles); the estimation errors and λmin(P⁻¹) over "
+        "time, planners overlaid (consistent; the filter's own dotted where it differs).",
+        options)]
+    refs.append(_write_figure(
+        work, f"lambda_min_seed{suffix}", lambda w: figures.lambda_seed_figure(traces, w),
+        f"λmin(P⁻¹) over time{where}, seed {chosen}: every planner of the seed (the same "
+        "initial path and noise streams), the consistent covariance; dotted: the filter's own "
+        "where it differs.", options))
     ok = runs[runs["status"] == "ok"]
+    band_runs = []
+    for planner, k in zip(ok["planner"].astype(str), ok["seed"].astype(int), strict=True):
+        ts = _read(res.run_path(planner, int(k), point) / results.TIMESERIES,
+                   ("t", "info_lambda_min"))
+        if ts is not None:
+            band_runs.append((planner, int(k), ts))
+    counts = pd.Series([p for p, _, _ in band_runs]).value_counts()
+    if len(counts) and int(counts.max()) >= stats.MIN_GROUP:
+        band = figures.lambda_band(band_runs)
+        refs.append(_write_figure(
+            work, f"lambda_min_band{suffix}",
+            lambda w: figures.lambda_band_figure(band, planners, w),
+            f"λmin(P⁻¹) over the normalised time t / t_f{where}: median (line) and "
+            "interquartile range (band) over the ok runs of each planner (each run "
+            "interpolated at τ·t_f, so τ = 1 is its final value).", options))
     for tag, metrics, what in (("fig2", ("cov_lambda_max", "cov_trace"), "consistent"),
                                ("fig2_actual", ("actual_cov_lambda_max", "actual_cov_trace"),
                                 "actual")):
-        name = f"{FIGURES_DIR}/{tag}{suffix}.png"
-        figures.save_png(figures.box_figure(ok, planners, metrics), work / name)
-        refs.append(render.FigureRef(
-            name, f"Fig. 2{where}: λmax(P(t_f)) and tr P(t_f) of the {what} covariance by "
-                  "planner over the ok runs (boxes: quartiles, whiskers 1.5 IQR; dots: runs)."))
+        refs.append(_write_figure(
+            work, f"{tag}{suffix}",
+            lambda w, m=metrics: figures.box_figure(ok, planners, m, w),  # type: ignore[misc]
+            f"Fig. 2{where}: λmax(P(t_f)) and tr P(t_f) of the {what} covariance by planner over "
+            "the ok runs (boxes: quartiles, whiskers 1.5 IQR; dots: runs; grey lines join the "
+            "runs of one seed: the same initial path and noise for every planner).", options))
     return tuple(refs)
 
 
 def _trend_figures(ok: pd.DataFrame, planners: tuple[str, ...], params: tuple[str, ...],
-                   work: Path) -> tuple[render.FigureRef, ...]:
-    """Per headline metric and swept parameter: median and IQR band against the parameter."""
+                   work: Path, options: FigureOptions) -> tuple[render.FigureRef, ...]:
+    """Per headline metric and swept parameter: the median and its bootstrap interval."""
     refs = []
     axes = params or ("point",)
     for metric in stats.HEADLINE_METRICS:
         for param in axes:
             others = tuple(p for p in axes if p != param)
             tag = "" if len(axes) == 1 else "_" + param.replace(".", "-")
-            name = f"{FIGURES_DIR}/trend_{metric}{tag}.png"
-            figures.save_png(figures.trend_figure(ok, planners, metric, param, others),
-                             work / name)
-            refs.append(render.FigureRef(
-                name, f"{stats.METRIC_LABELS[metric]} against {param}: median (line) and "
-                      "interquartile range (band) over the ok runs, one line per planner."))
+            refs.append(_write_figure(
+                work, f"trend_{metric}{tag}",
+                lambda w, m=metric, p=param, o=others: figures.trend_figure(  # type: ignore[misc]
+                    ok, planners, m, p, w, o),
+                f"{stats.METRIC_LABELS[metric]} against {param}: the median over the ok runs "
+                f"and its {stats.CI_LEVEL:.0%} percentile bootstrap interval "
+                f"({stats.BOOTSTRAP_RESAMPLES} resamples, fixed seed), one line per planner.",
+                options))
     return tuple(refs)
 
 
-def _load(root: Path) -> results.Results:
+#: The status the report gives a finished run whose files do not read back (on disk the run
+#: keeps its own; ``sensectl sweep`` runs it again).
+DAMAGED = "damaged"
+
+
+def _refresh_summary(root: Path) -> str | None:
+    """Rebuild ``summary.parquet`` when it misses runs or does not read back (its writer was
+    killed while rebuilding it, or it was damaged), unless another sensectl process writes the
+    folder; a note for the user, or ``None`` when the table was current."""
+    from sensectl.sweep.folder import FolderLock, FolderLockedError, remove_stale_temporaries
+
+    if results.summary_is_current(root):
+        return None
+    if not list((root / results.RUNS).rglob(results.RUN_SUMMARY)):
+        return None
+    try:
+        with FolderLock(root):
+            remove_stale_temporaries(root)
+            results.rebuild_summary(root)
+    except FolderLockedError:
+        return (f"{root} is being written by another sensectl process: the report covers the "
+                "runs finished so far")
+    except OSError:
+        return None  # a folder we cannot write: the table is built in memory all the same
+    return (f"{root / results.SUMMARY} was out of date or damaged (a sweep stopped while "
+            "rebuilding it?): rebuilt from the runs' summary.json files")
+
+
+def _run_key(root: Path, run: Path) -> dict[str, Any] | None:
+    """``planner``, ``seed`` (and ``point``) of a run folder ``runs/[<point>/]<planner>/seed-k``."""
+    parts = run.relative_to(root / results.RUNS).parts
+    if len(parts) not in (2, 3) or not parts[-1].startswith("seed-"):
+        return None
+    try:
+        seed = int(parts[-1].removeprefix("seed-"))
+    except ValueError:
+        return None
+    key: dict[str, Any] = {"planner": parts[-2], "seed": seed}
+    if len(parts) == 3:
+        key["point"] = parts[0]
+    return key
+
+
+def _mark_damaged(res: results.Results) -> tuple[results.Results, tuple[str, ...]]:
+    """Give every finished run whose files do not read back (``results.run_problem``) the status
+    :data:`DAMAGED`, with the problem as its reason: the report lists it and leaves it out of the
+    statistics and figures. Returns the results and one note per damaged run."""
+    summary = res.summary.copy()
+    notes = []
+    for path in sorted((res.root / results.RUNS).rglob(results.RUN_SUMMARY)):
+        problem = results.run_problem(path.parent)
+        key = _run_key(res.root, path.parent)
+        if problem is None or key is None:
+            continue
+        match = np.ones(len(summary), bool)
+        for column, value in key.items():
+            if column not in summary:
+                match[:] = False
+                break
+            match &= (summary[column].astype(str) == str(value)).to_numpy()
+        if match.any():
+            for column, value in (("status", DAMAGED), ("reason", problem)):
+                summary[column] = summary[column].astype(object) if column in summary else ""
+                summary.loc[match, column] = value
+        else:
+            summary = pd.concat([summary, pd.DataFrame([{**key, "status": DAMAGED,
+                                                         "reason": problem}])],
+                                ignore_index=True)
+        label = "/".join(str(key[c]) for c in ("point", "planner") if c in key)
+        notes.append(f"{label}/seed-{key['seed']}: {problem}: left out of the report's "
+                     "statistics (`sensectl sweep` with the same scenario runs it again)")
+    return replace(res, summary=summary), tuple(notes)
+
+
+def _load(root: Path) -> tuple[results.Results, tuple[str, ...]]:
+    """The folder's results with damaged runs marked (:func:`_mark_damaged`), and the notes for
+    the user; a stale ``summary.parquet`` is rebuilt first (:func:`_refresh_summary`)."""
     if not root.is_dir():
         raise ReportError(f"not a results folder: {root}")
+    refreshed = _refresh_summary(root)
     try:
-        res = results.load(root)
+        res, notes = _mark_damaged(results.load(root))
     except (OSError, ValueError) as exc:
         raise ReportError(f"cannot read results in {root}: {exc}") from exc
+    if refreshed is not None:
+        notes = (refreshed, *notes)
+    if not res.manifest and (root / results.RUNS).is_dir():
+        notes = (f"{root / results.MANIFEST} is missing or damaged: the report does not know "
+                 "the scenario (its name, whether it is Table I's set-up, the swept "
+                 "parameters)", *notes)
     if res.summary.empty:
         raise ReportError(f"no results in {root}")
     missing = [c for c in _REQUIRED if c not in res.summary.columns]
     if missing:
         raise ReportError(f"summary in {root} lacks columns {', '.join(missing)}")
-    return res
+    if (res.summary["status"].astype(str) == DAMAGED).all():
+        raise ReportError(f"every run in {root} is damaged: {notes[-1]}")
+    return res, notes
 
 
 def _counts(summary: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
@@ -279,8 +469,10 @@ def _counts(summary: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     return table.reset_index()
 
 
-def analyse(res: results.Results, work: Path, seed: int = 0) -> render.ReportData:
+def analyse(res: results.Results, work: Path, seed: int = 0,
+            options: FigureOptions | None = None) -> render.ReportData:
     """Statistics and figures of a loaded results folder; figures are written below ``work``."""
+    options = options or FigureOptions()
     summary = res.summary.copy()
     summary["planner"] = summary["planner"].astype(str)
     summary["status"] = summary["status"].astype(str)
@@ -319,10 +511,11 @@ def analyse(res: results.Results, work: Path, seed: int = 0) -> render.ReportDat
         final.append(replace(
             s, comparisons=table.loc[rows, list(stats.STATS_COLUMNS)].reset_index(drop=True),
             figures=_section_figures(res, s.point, runs_at[s.point], planners, scenario, seed,
-                                     work)))
+                                     work, options)))
     trends: tuple[render.FigureRef, ...] = ()
     if grid:
-        trends = _trend_figures(summary[summary["status"] == "ok"], planners, params, work)
+        trends = _trend_figures(summary[summary["status"] == "ok"], planners, params, work,
+                                options)
     name = str(scenario.get("name") or res.root.name)
     return render.ReportData(root=res.root, name=name, manifest=dict(res.manifest),
                              planners=planners, grid_params=params,
@@ -351,7 +544,22 @@ def _swap_in(built: Path, target: Path) -> None:
             shutil.rmtree(old, ignore_errors=True)
 
 
-def build_report(results_dir: Path, fmt: str = "md", *, seed: int = 0) -> ReportOutput:
+def _write_tables(work: Path, blocks: Sequence[Block], name: str) -> list[str]:
+    """``tables/<name>.tex`` for every named table, and ``tables/tables.tex`` inputting them."""
+    folder = work / TABLES_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for tex in latex.export(blocks):
+        (folder / f"{tex.name}.tex").write_text(tex.source, encoding="ascii")
+        written.append(tex.name)
+    preview = latex.preview_document(written, f"sensectl report: {name}")
+    (folder / TABLES_PREVIEW).write_text(preview, encoding="ascii")
+    return [f"{TABLES_DIR}/{n}.tex" for n in written]
+
+
+def build_report(results_dir: Path, fmt: str = "md", *, seed: int = 0,
+                 figure_formats: str | Sequence[str] = "png",
+                 figure_width: str = "page") -> ReportOutput:
     """Write the report of ``results_dir`` (all files, every format) and return one of them.
 
     Parameters
@@ -359,6 +567,10 @@ def build_report(results_dir: Path, fmt: str = "md", *, seed: int = 0) -> Report
     results_dir : a folder written by ``sensectl run`` or ``sensectl sweep``
     fmt : "md", "html" or "json": which file ``ReportOutput.path`` names
     seed : the seed index drawn in Fig. 1 (the smallest one present if it is missing)
+    figure_formats : figure formats, a comma-separated text or a sequence of "png", "pdf",
+        "svg" (:class:`FigureOptions`)
+    figure_width : "column" (3.5 in), "page" (7 in), a number of inches, or several
+        comma-separated: the first is ``figures/``'s, each further one ``figures/<width>/``
 
     Returns
     -------
@@ -369,12 +581,13 @@ def build_report(results_dir: Path, fmt: str = "md", *, seed: int = 0) -> Report
     Raises
     ------
     ReportError
-        When the folder holds no results (or cannot be read).
+        When the folder holds no results (or cannot be read), or an option is wrong.
     """
     if fmt not in FORMATS:
         raise ReportError(f"unknown format {fmt!r}: choose one of {', '.join(FORMATS)}")
+    options = FigureOptions.parse(figure_formats, figure_width)
     root = Path(results_dir)
-    res = _load(root)
+    res, notes = _load(root)
     target = root / results.REPORT
     try:
         work = Path(tempfile.mkdtemp(prefix=".report-", dir=root))
@@ -382,14 +595,17 @@ def build_report(results_dir: Path, fmt: str = "md", *, seed: int = 0) -> Report
         raise ReportError(f"cannot write a report into {root}: {exc}") from exc
     try:
         os.chmod(work, root.stat().st_mode & 0o777)  # mkdtemp's 0700 would stick after the swap
-        report = analyse(res, work, seed)
+        report = analyse(res, work, seed, options)
         report.stats.to_csv(work / STATS_CSV, index=False)
         blocks = render.document(report)
         (work / "report.md").write_text(render.to_markdown(blocks), encoding="utf-8")
         title = f"sensectl report: {report.name}"
         (work / "report.html").write_text(render.to_html(blocks, title, work), encoding="utf-8")
-        files = {"md": target / "report.md", "html": target / "report.html",
-                 "json": target / "report.json", "stats": target / STATS_CSV}
+        tables = _write_tables(work, blocks, report.name)
+        files: dict[str, Any] = {"md": target / "report.md", "html": target / "report.html",
+                                 "json": target / "report.json", "stats": target / STATS_CSV,
+                                 "tables": [target / t for t in tables],
+                                 "tables_preview": target / TABLES_DIR / TABLES_PREVIEW}
         data = render.to_json(report, files)
         (work / "report.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n",
                                           encoding="utf-8")
@@ -397,4 +613,4 @@ def build_report(results_dir: Path, fmt: str = "md", *, seed: int = 0) -> Report
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise
-    return ReportOutput(path=files[fmt], data=data)
+    return ReportOutput(path=files[fmt], data=data, notes=notes)

@@ -1,39 +1,97 @@
-"""The report's figures: Fig. 1 and Fig. 2 of the paper, and trends over a parameter grid.
+"""The report's figures: Fig. 1 and Fig. 2 of the paper, λmin(P⁻¹) over time, grid trends.
 
-Figures are built on :class:`matplotlib.figure.Figure` objects and written by the Agg canvas:
+Every builder takes the figure's width in inches and returns a :class:`Plot`: the matplotlib
+:class:`~matplotlib.figure.Figure` and the numbers it draws as a tidy DataFrame (written beside
+the figure as CSV, so a user can redraw it). Layouts adapt to the width (a narrow figure stacks
+what a wide one puts side by side); text sizes and line widths are in points and the same at
+every width and in every format, so a 3.5 in figure in a paper's column and a 7 in one across
+the page look alike.
+
+Figures are built on :class:`~matplotlib.figure.Figure` objects and written by their own canvas:
 pyplot (and with it any display or global figure registry) is never touched. Every figure is
-drawn under matplotlib's default style, whatever the user's matplotlibrc, and jitter comes from a
-fixed seed, so the same inputs give the same PNG bytes.
+drawn under matplotlib's default style plus :data:`RC`, whatever the user's matplotlibrc, with
+the DejaVu fonts that ship with matplotlib; jitter comes from a fixed seed and the files carry no
+date, so the same inputs give the same bytes. Vector formats embed their fonts:
+``pdf.fonttype = 42`` embeds TrueType subsets (editable, searchable text; matplotlib's default,
+Type 3, is refused by some publishers' checks), and ``svg.fonttype = "path"`` stores each glyph
+once as a path (an SVG cannot embed a font file; ``"none"`` would leave the text to whatever
+fonts the viewer has, so the look would vary). Colours: :mod:`sensectl.palette`.
 """
 
 from __future__ import annotations
 
+import math
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
+import matplotlib
 import matplotlib.style as mplstyle
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
+from matplotlib.lines import Line2D
 from numpy.typing import NDArray
 
+from sensectl import palette
 from sensectl.core.angles import wrap
 from sensectl.core.bspline import basis_matrix, clamped_uniform_knots
-from sensectl.report.stats import METRIC_LABELS, finite
+from sensectl.report.stats import CI_LEVEL, METRIC_LABELS, bootstrap_median_ci, finite
 
 FloatArray = NDArray[np.float64]
 
-DPI = 110
-#: Fig. 2 of the paper: CRE green, OG red, random blue; others cycle through the rest.
-PLANNER_COLORS: dict[str, str] = {"cre": "tab:green", "og": "tab:red", "random": "tab:blue"}
-_EXTRA_COLORS = ("tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
-#: Colours of the error components x, y, theta (distinct from the planners' colours).
-ERROR_COLORS = ("tab:purple", "tab:orange", "tab:brown")
-#: Fig. 1 of the paper: CRE solid, OG dashed (dotted is kept for the filter's own P⁻¹).
-PLANNER_STYLES = ("-", "--", "-.")
+#: Formats a figure can be written in.
+FIGURE_FORMATS: tuple[str, ...] = ("png", "pdf", "svg")
+#: Named widths [in]: one column of a two-column paper, and the whole text width.
+NAMED_WIDTHS: dict[str, float] = {"column": 3.5, "page": 7.0}
+#: Range of a width given in inches.
+MIN_WIDTH, MAX_WIDTH = 2.0, 20.0
+#: Below this width [in] a figure stacks its panels.
+NARROW = 5.0
+#: Resolution of the PNG files [dots per inch]: a 7 in figure is 1400 px wide.
+DPI = 200
+#: Matplotlib settings of every figure (on top of the default style).
+RC: dict[str, Any] = {
+    "font.family": "DejaVu Sans",
+    "mathtext.fontset": "dejavusans",
+    "font.size": 8.0,
+    "axes.titlesize": 8.0,
+    "axes.labelsize": 8.0,
+    "xtick.labelsize": 7.0,
+    "ytick.labelsize": 7.0,
+    "legend.fontsize": 7.0,
+    "figure.titlesize": 9.0,
+    "lines.linewidth": 1.0,
+    "lines.markersize": 3.0,
+    "axes.linewidth": 0.6,
+    "xtick.major.width": 0.6,
+    "ytick.major.width": 0.6,
+    "xtick.major.size": 2.5,
+    "ytick.major.size": 2.5,
+    "grid.linewidth": 0.3,
+    "grid.color": palette.FIGURE_GRID,
+    "legend.frameon": False,
+    "legend.handlelength": 2.2,
+    "axes.titlepad": 3.0,
+    "pdf.fonttype": 42,
+    "ps.fonttype": 42,
+    "svg.fonttype": "path",
+    "svg.hashsalt": "sensectl",
+    "savefig.dpi": DPI,
+}
+#: File metadata left out so that the same figure gives the same bytes (no creation date).
+_METADATA: dict[str, dict[str, Any]] = {
+    "png": {},
+    "pdf": {"CreationDate": None, "ModDate": None},
+    "svg": {"Date": None},
+}
+#: Line styles of the planners in display order (dotted is kept for the filter's own P⁻¹).
+PLANNER_STYLES: tuple[Any, ...] = ("-", "--", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (8, 2)))
 #: A y axis becomes logarithmic when its positive values span more than this ratio.
 LOG_Y_SPAN = 100.0
 #: A parameter axis becomes logarithmic when its positive values span more than this ratio.
@@ -44,21 +102,117 @@ SAME_CURVE_RTOL = 1e-9
 SPLINE_SAMPLES = 300
 #: Half-width of the jitter of individual runs in the box plots (box width is 0.5).
 JITTER = 0.12
+#: Points of the normalised time t / t_f at which λmin(P⁻¹) is summarised over seeds.
+TAU_SAMPLES = 101
+#: Horizontal offset between the planners' markers in a trend figure (fraction of a step).
+DODGE = 0.06
 
 
-def planner_color(planner: str, index: int) -> str:
-    """Colour of a planner: the paper's for cre/og/random, a fixed cycle otherwise."""
-    return PLANNER_COLORS.get(planner, _EXTRA_COLORS[index % len(_EXTRA_COLORS)])
+@dataclass(frozen=True)
+class Width:
+    """A figure width: its name in file paths (``column``, ``page``, ``4.5in``) and inches."""
+
+    label: str
+    inches: float
+
+
+def parse_widths(text: str) -> tuple[Width, ...]:
+    """``"column"``, ``"page"``, a number of inches, or several of them comma-separated.
+
+    Raises
+    ------
+    ValueError
+        On an unknown name, a number outside [MIN_WIDTH, MAX_WIDTH], or a repeated width.
+    """
+    widths: list[Width] = []
+    for item in (s.strip() for s in text.split(",")):
+        if item in NAMED_WIDTHS:
+            widths.append(Width(item, NAMED_WIDTHS[item]))
+            continue
+        try:
+            inches = float(item.removesuffix("in"))
+        except ValueError:
+            raise ValueError(f"figure width {item!r}: use column (3.5 in), page (7 in) or a "
+                             f"number of inches") from None
+        if not MIN_WIDTH <= inches <= MAX_WIDTH:
+            raise ValueError(f"figure width {item!r}: between {MIN_WIDTH:g} and "
+                             f"{MAX_WIDTH:g} inches")
+        widths.append(Width(f"{inches:g}in", inches))
+    labels = [w.label for w in widths]
+    if len(set(labels)) != len(labels) or len({w.inches for w in widths}) != len(widths):
+        raise ValueError(f"figure widths repeat: {text!r}")
+    return tuple(widths)
+
+
+def parse_formats(text: str) -> tuple[str, ...]:
+    """Comma-separated figure formats (of :data:`FIGURE_FORMATS`), duplicates dropped."""
+    formats = [s.strip().lower() for s in text.split(",") if s.strip()]
+    unknown = [f for f in formats if f not in FIGURE_FORMATS]
+    if unknown or not formats:
+        raise ValueError(f"figure formats {text!r}: choose from {', '.join(FIGURE_FORMATS)}")
+    return tuple(dict.fromkeys(formats))
+
+
+@dataclass(frozen=True)
+class Plot:
+    """A figure and the numbers it draws (tidy: one row per drawn value, columns per builder)."""
+
+    figure: Figure
+    data: pd.DataFrame
+
+
+@contextmanager
+def _style() -> Iterator[None]:
+    with mplstyle.context("default"), matplotlib.rc_context(cast(Any, RC)):
+        yield
+
+
+def save_all(figure: Figure, paths: Sequence[Path]) -> None:
+    """Write ``figure`` to each path (format from the suffix) with one layout for all of them.
+
+    The layout is computed once, by Agg at :data:`DPI` (the PNG's own, so a PNG is the same
+    bytes whichever other formats are asked), then kept: every format draws the same
+    positions, and none is laid out again.
+    """
+    rest = list(paths)
+    if rest and rest[0].suffix == ".png":
+        save(figure, rest.pop(0))  # lays the figure out
+    elif len(rest) > 1:
+        with _style():
+            figure.draw_without_rendering()
+    if rest:
+        figure.set_layout_engine("none")
+    for path in rest:
+        save(figure, path)
+
+
+def save(figure: Figure, path: Path) -> None:
+    """Write ``figure`` in the format of ``path``'s suffix (png, pdf, svg), deterministically."""
+    fmt = path.suffix.lstrip(".")
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"not a figure format: {path}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with _style():
+        figure.savefig(path, format=fmt, dpi=DPI, metadata=_METADATA[fmt])
 
 
 def save_png(fig: Figure, path: Path) -> None:
-    """Write ``fig`` as PNG through the Agg canvas (no display, deterministic bytes)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, format="png", dpi=DPI)
+    """Write ``fig`` as PNG (kept for callers of the PNG-only report)."""
+    save(fig, path.with_suffix(".png"))
 
 
 def _new_figure(width: float, height: float) -> Figure:
-    return Figure(figsize=(width, height), layout="constrained")
+    """A figure of ``width`` x ``height`` inches with constrained layout and tight padding."""
+    engine = ConstrainedLayoutEngine(w_pad=0.03, h_pad=0.03, wspace=0.04, hspace=0.04)
+    return Figure(figsize=(width, height), dpi=DPI, layout=engine)
+
+
+def _pair(fig: Figure, rows: int, cols: int, **kwargs: Any) -> tuple[Any, Any]:
+    """The two subfigures of a 2 x 1 or 1 x 2 split of ``fig``."""
+    subfigs = fig.subfigures(rows, cols, squeeze=False, **kwargs)
+    assert isinstance(subfigs, np.ndarray) and subfigs.size == 2
+    first, second = subfigs.ravel()
+    return first, second
 
 
 def _wide(values: FloatArray, span: float) -> bool:
@@ -67,8 +221,17 @@ def _wide(values: FloatArray, span: float) -> bool:
     return bool(v.size and np.all(v > 0) and v.max() / v.min() > span)
 
 
+def _style_of(index: int) -> Any:
+    return PLANNER_STYLES[index % len(PLANNER_STYLES)]
+
+
+def _legend_below(fig: Figure, handles: list[Any], labels: list[str], ncol: int) -> None:
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=max(1, ncol))
+
+
 # ---------------------------------------------------------------------------------------------
-# Fig. 1: trajectories, estimation errors, lambda_min(P^-1) over time
+# Run tables
 
 
 @dataclass(frozen=True)
@@ -135,208 +298,461 @@ def best_optimum(table: pd.DataFrame | None) -> FloatArray | None:
     return control_points(table.iloc[int(np.nanargmax(values))])
 
 
-def _trajectory_panel(
-    ax: Axes, trace: RunTrace, markers: FloatArray, degree: int, color: str
-) -> None:
-    spline_style = {"initial": ("0.6", 0.9, ":", "initial guess"),
-                    "start": ("tab:blue", 0.9, "-", "path at start (pre-planned)"),
-                    "final": ("tab:blue", 2.4, "-", "final B-spline"),
-                    "fixed": ("tab:blue", 2.4, "-", "path (never replanned)")}
+def _rows(panel: str, series: str, planner: str, seed: int, x: Any, y: Any) -> pd.DataFrame:
+    return pd.DataFrame({"panel": panel, "series": series, "planner": planner, "seed": seed,
+                         "x": np.asarray(x, float), "y": np.asarray(y, float)})
+
+
+# ---------------------------------------------------------------------------------------------
+# Fig. 1: trajectories, estimation errors, lambda_min(P^-1) over time
+
+#: Trajectory panel roles: (label, colour (None: the planner's), line width, line style).
+_TRAJECTORY_ROLES: dict[str, tuple[str, str | None, float, Any]] = {
+    "initial": ("initial guess", palette.FIGURE_CONTEXT, 0.8, ":"),
+    "start": ("path at start", None, 0.7, "-"),
+    "final": ("final B-spline", None, 2.0, "-"),
+    "fixed": ("path (never re-planned)", None, 2.0, "-"),
+    "optimum": ("best optimum at t0", None, 0.9, (0, (4, 2))),
+    "true": ("true trajectory", palette.FIGURE_TRUTH, 1.3, "-"),
+    "estimate": ("estimate", palette.FIGURE_ESTIMATE, 0.7, "-"),
+}
+
+
+def _trajectory_panel(ax: Axes, trace: RunTrace, markers: FloatArray, degree: int,
+                      data: list[pd.DataFrame]) -> None:
+    color = palette.planner_color(trace.planner)
+
+    def draw(role: str, xy: FloatArray) -> None:
+        _, c, lw, ls = _TRAJECTORY_ROLES[role]
+        ax.plot(xy[:, 0], xy[:, 1], color=c or color, lw=lw, ls=ls)
+        data.append(_rows("trajectory", role, trace.planner, trace.seed, xy[:, 0], xy[:, 1]))
+
     if trace.plan is not None:
         splines = plan_splines(trace.plan)
         if list(splines) == ["initial"]:
             splines = {"fixed": splines["initial"]}
         for role, ctrl in splines.items():
-            c, lw, ls, label = spline_style[role]
-            curve = spline_curve(ctrl, degree)
-            ax.plot(curve[:, 0], curve[:, 1], color=c, lw=lw, ls=ls, label=label)
+            draw(role, spline_curve(ctrl, degree))
     best = best_optimum(trace.optimum)
     if best is not None:
-        curve = spline_curve(best, degree)
-        ax.plot(curve[:, 0], curve[:, 1], color="tab:green", lw=1.2, ls="--",
-                label="best local optimum at t0")
+        draw("optimum", spline_curve(best, degree))
     ts = trace.timeseries
     if ts is not None and not ts.empty:
-        ax.plot(ts["x"], ts["y"], color="black", lw=2.0, label="true trajectory")
-        ax.plot(ts["x_hat"], ts["y_hat"], color="tab:red", lw=1.0, label="estimate")
-        ax.plot(ts["x"].iloc[:1], ts["y"].iloc[:1], "o", color="black", ms=4)
+        draw("true", ts[["x", "y"]].to_numpy(float))
+        draw("estimate", ts[["x_hat", "y_hat"]].to_numpy(float))
+        ax.plot(ts["x"].iloc[:1], ts["y"].iloc[:1], "o", color=palette.FIGURE_TRUTH, ms=3)
     if markers.size:
-        ax.plot(markers[:, 0], markers[:, 1], "^", color="0.2", ms=7, ls="none", label="markers")
+        ax.plot(markers[:, 0], markers[:, 1], "^", color=palette.FIGURE_MARKER, ms=4, ls="none")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{trace.planner} (seed {trace.seed})", color=color, fontsize=10)
-    ax.grid(True, lw=0.3)
+    ax.set_title(f"{trace.planner}, seed {trace.seed}", color=color, fontweight="bold")
+    ax.grid(True)
 
 
-def fig1(
-    traces: Sequence[RunTrace], markers: FloatArray, degree: int, title: str = ""
-) -> Figure:
-    """Fig. 1 of the paper, one trajectory panel per planner plus errors and λmin(P⁻¹).
+def _role_handles() -> tuple[list[Line2D], list[str]]:
+    """Legend entries of the trajectory roles (planner-coloured roles shown in dark grey)."""
+    handles, labels = [], []
+    for role in ("true", "estimate", "initial", "start", "final", "optimum"):
+        label, c, lw, ls = _TRAJECTORY_ROLES[role]
+        handles.append(Line2D([], [], color=c or palette.FIGURE_ANY_PLANNER, lw=lw, ls=ls))
+        labels.append(label)
+    handles.append(Line2D([], [], color=palette.FIGURE_MARKER, marker="^", ls="none", ms=4))
+    labels.append("markers")
+    return handles, labels
 
-    Left: per planner, the true trajectory (thick black), its estimate (red), the initial guess
-    (dotted grey), the path at the start of motion (thin blue), the final B-spline (thick blue),
-    the markers (triangles). Right, top: the estimation errors q̂ - q (angle wrapped) over time;
-    bottom: λmin of the consistent P⁻¹ (solid) and of the filter's own P⁻¹ (dotted, where it
-    differs) over time, all planners on one axis.
+
+def fig1(traces: Sequence[RunTrace], markers: FloatArray, degree: int, width: float,
+         title: str = "") -> Plot:
+    """Fig. 1 of the paper: one trajectory panel per planner, the errors and λmin(P⁻¹) over t.
+
+    Trajectory panels: the true trajectory (black), its estimate (grey), the initial guess
+    (dotted grey), and in the planner's colour the path at the start of motion (thin), the final
+    B-spline (thick) and the best local optimum at t0 (dashed, where computed); the markers
+    (triangles). Time panels, all planners overlaid in their colours: e_x, e_y, e_θ = q̂ - q
+    (angle wrapped) and λmin of the consistent P⁻¹ (the filter's own dotted, where it differs).
+    Wide (>= :data:`NARROW` in): trajectories left, time panels right; narrow: stacked.
 
     Parameters
     ----------
     traces : one :class:`RunTrace` per planner, in display order
     markers : ndarray, shape (m, 2)
     degree : B-spline degree of the path
+    width : figure width [in]
+
+    Returns
+    -------
+    Plot
+        data columns ``panel`` (trajectory, error, lambda_min), ``series``, ``planner``,
+        ``seed``, ``x``, ``y``: trajectory points (x, y [m]); errors (t [s], error [m or rad],
+        series e_x, e_y, e_theta); λmin (t [s], value; series consistent, filter).
     """
-    with mplstyle.context("default"):
+    data: list[pd.DataFrame] = []
+    with _style():
         n = max(len(traces), 1)
-        fig = _new_figure(11.0, max(3.2 * n, 6.0))
-        subfigs = fig.subfigures(1, 2, squeeze=False, width_ratios=[1.0, 1.25])
-        assert isinstance(subfigs, np.ndarray)
-        left, right = subfigs[0]
-        traj_axes = np.atleast_1d(left.subplots(n, 1, squeeze=False)[:, 0])
-        err_ax, lam_ax = right.subplots(2, 1, sharex=True)
+        narrow = width < NARROW
+        legend_ax: Axes | None = None
+        if narrow:
+            cols = min(n, 2)
+            rows = math.ceil(n / cols)
+            spare = rows * cols > n  # an empty slot in the grid takes the legend
+            traj_h, time_h = 1.75 * rows, 3.5
+            fig = _new_figure(width, traj_h + time_h + (0.3 if spare else 0.9))
+            top, bottom = _pair(fig, 2, 1, height_ratios=[traj_h, time_h])
+            grid = np.atleast_2d(top.subplots(rows, cols, squeeze=False))
+            traj_axes = list(grid.ravel())
+            for extra in traj_axes[n:]:
+                extra.set_axis_off()
+            if spare:
+                legend_ax = traj_axes[-1]
+            time_axes = bottom.subplots(4, 1, sharex=True, height_ratios=[1, 1, 1, 1.5])
+        else:
+            height = max(1.95 * n, 5.0) + 0.6
+            fig = _new_figure(width, height)
+            left, right = _pair(fig, 1, 2, width_ratios=[1.0, 1.15])
+            traj_axes = list(np.atleast_1d(left.subplots(n, 1, squeeze=False)[:, 0]))
+            time_axes = right.subplots(4, 1, sharex=True, height_ratios=[1, 1, 1, 1.5])
+        err_axes, lam_ax = time_axes[:3], time_axes[3]
+        planner_handles: list[Line2D] = []
         for i, trace in enumerate(traces):
-            color = planner_color(trace.planner, i)
-            _trajectory_panel(traj_axes[i], trace, markers, degree, color)
+            color = palette.planner_color(trace.planner)
+            style = _style_of(i)
+            _trajectory_panel(traj_axes[i], trace, markers, degree, data)
+            planner_handles.append(Line2D([], [], color=color, ls=style, lw=1.2))
             ts = trace.timeseries
             if ts is None or ts.empty:
                 continue
-            style = PLANNER_STYLES[i % len(PLANNER_STYLES)]
             t = ts["t"].to_numpy(float)
-            errors = {"x": ts["x_hat"] - ts["x"], "y": ts["y_hat"] - ts["y"],
-                      "θ": wrap((ts["theta_hat"] - ts["theta"]).to_numpy(float))}
-            for comp, (name, err) in enumerate(errors.items()):
-                err_ax.plot(t, np.asarray(err, float), color=ERROR_COLORS[comp], ls=style, lw=1.0,
-                            label=f"e_{name} {trace.planner}")
+            errors = {"e_x": (ts["x_hat"] - ts["x"]).to_numpy(float),
+                      "e_y": (ts["y_hat"] - ts["y"]).to_numpy(float),
+                      "e_theta": wrap((ts["theta_hat"] - ts["theta"]).to_numpy(float))}
+            for ax, (name, err) in zip(err_axes, errors.items(), strict=True):
+                ax.plot(t, err, color=color, ls=style, lw=0.8)
+                data.append(_rows("error", name, trace.planner, trace.seed, t, err))
             lam = ts["info_lambda_min"].to_numpy(float)
-            lam_ax.plot(t, lam, color=color, ls=style, lw=1.4, label=f"{trace.planner}")
+            lam_ax.plot(t, lam, color=color, ls=style, lw=1.2)
+            data.append(_rows("lambda_min", "consistent", trace.planner, trace.seed, t, lam))
             if "filter_info_lambda_min" in ts:
                 filt = ts["filter_info_lambda_min"].to_numpy(float)
                 if not np.allclose(filt, lam, rtol=SAME_CURVE_RTOL, atol=0.0, equal_nan=True):
-                    lam_ax.plot(t, filt, color=color, ls=":", lw=1.0,
-                                label=f"{trace.planner} (filter's own P)")
-        if traces:
-            handles, labels = traj_axes[0].get_legend_handles_labels()
-            traj_axes[0].legend(handles, labels, fontsize=7, loc="best")
-        err_ax.set_ylabel("q̂ − q [m, rad]")
-        err_ax.set_title("estimation error", fontsize=10)
-        err_ax.grid(True, lw=0.3)
-        if err_ax.lines:
-            err_ax.legend(fontsize=7, ncol=max(1, len(traces)), loc="best")
+                    lam_ax.plot(t, filt, color=color, ls=":", lw=0.9)
+                    data.append(_rows("lambda_min", "filter", trace.planner, trace.seed, t,
+                                      filt))
+        for ax, label in zip(err_axes, (r"$\hat{x} - x$ [m]", r"$\hat{y} - y$ [m]",
+                                         r"$\hat{\theta} - \theta$ [rad]"), strict=True):
+            ax.set_ylabel(label)
+            ax.grid(True)
+            ax.axhline(0.0, color=palette.FIGURE_ZERO, lw=0.4)
+        err_axes[0].set_title("estimation error")
         lam_ax.set_xlabel("t [s]")
-        lam_ax.set_ylabel("λmin(P⁻¹)")
-        lam_ax.set_title("smallest eigenvalue of the information matrix", fontsize=10)
-        lam_ax.grid(True, lw=0.3)
-        if lam_ax.lines:
-            lam_ax.legend(fontsize=8, loc="best")
+        lam_ax.set_ylabel(r"$\lambda_{\min}(P^{-1})$")
+        lam_ax.set_title(r"$\lambda_{\min}(P^{-1})$, consistent (dotted: the filter's own)")
+        lam_ax.grid(True)
+        if planner_handles:
+            lam_ax.legend(planner_handles, [t.planner for t in traces], loc="best",
+                          ncol=1 if len(traces) <= 3 else 2)
+        handles, labels = _role_handles()
+        if legend_ax is not None:
+            legend = legend_ax.legend(handles, labels, loc="center", borderaxespad=0.0)
+            legend.set_in_layout(False)  # the slot's size, not the legend's, sets the layout
+        else:
+            _legend_below(fig, handles, labels, 4 if not narrow else 2)
         if title:
-            fig.suptitle(title, fontsize=11)
-    return fig
+            fig.suptitle(title)
+    frame = pd.concat(data, ignore_index=True) if data else _rows("", "", "", 0, [], [])
+    return Plot(fig, frame)
 
 
 # ---------------------------------------------------------------------------------------------
-# Fig. 2: box plots with the individual runs
+# lambda_min(P^-1) over time: all planners of one seed; median and IQR over seeds
 
 
-def box_figure(
-    frame: pd.DataFrame, planners: Sequence[str], metrics: Sequence[str], title: str = ""
-) -> Figure:
-    """Fig. 2 of the paper: per metric, a box per planner and every run as a jittered dot.
+def lambda_seed_figure(traces: Sequence[RunTrace], width: float, title: str = "") -> Plot:
+    """λmin of the consistent P⁻¹ over time, every planner of one seed on one axis.
 
-    ``frame`` holds the ok runs (columns ``planner`` and the metrics). Boxes show the quartiles
-    and whiskers at 1.5 IQR (fliers are not drawn: the dots show every run). The jitter is drawn
-    from ``default_rng(SeedSequence(0))``.
+    The filter's own λmin is dotted in the same colour where it differs (OG's filter ignores
+    the actuation noise). Data columns: ``planner, seed, t [s], consistent, filter`` (filter
+    NaN where the table lacks it).
     """
-    with mplstyle.context("default"):
-        fig = _new_figure(4.2 * len(metrics), 4.2)
+    data = []
+    with _style():
+        fig = _new_figure(width, 2.4 if width < NARROW else 2.9)
+        ax = fig.subplots()
+        for i, trace in enumerate(traces):
+            ts = trace.timeseries
+            if ts is None or ts.empty:
+                continue
+            color = palette.planner_color(trace.planner)
+            t = ts["t"].to_numpy(float)
+            lam = ts["info_lambda_min"].to_numpy(float)
+            filt = (ts["filter_info_lambda_min"].to_numpy(float)
+                    if "filter_info_lambda_min" in ts else np.full_like(t, np.nan))
+            ax.plot(t, lam, color=color, ls=_style_of(i), lw=1.3, label=trace.planner)
+            if not np.allclose(filt, lam, rtol=SAME_CURVE_RTOL, atol=0.0, equal_nan=True):
+                ax.plot(t, filt, color=color, ls=":", lw=0.9,
+                        label=f"{trace.planner}: filter's own")
+            data.append(pd.DataFrame({"planner": trace.planner, "seed": trace.seed, "t": t,
+                                      "consistent": lam, "filter": filt}))
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(r"$\lambda_{\min}(P^{-1})$")
+        ax.grid(True)
+        if ax.lines:
+            ax.legend(loc="best", ncol=1 if len(ax.lines) <= 4 else 2)
+        if title:
+            ax.set_title(title)
+    frame = (pd.concat(data, ignore_index=True) if data else
+             pd.DataFrame(columns=["planner", "seed", "t", "consistent", "filter"]))
+    return Plot(fig, frame)
+
+
+def lambda_band(runs: Sequence[tuple[str, int, pd.DataFrame]],
+                samples: int = TAU_SAMPLES) -> pd.DataFrame:
+    """Median and quartiles of λmin(P⁻¹) over runs at each normalised time τ = t / t_f.
+
+    Each run's ``info_lambda_min`` is linearly interpolated at ``τ · t_f`` (t_f: the run's last
+    ``t``) on ``samples`` points of [0, 1], so τ = 1 is every run's final value.
+
+    Parameters
+    ----------
+    runs : (planner, seed, timeseries with columns ``t``, ``info_lambda_min``) per run
+
+    Returns
+    -------
+    DataFrame with columns ``planner, tau, n, median, q25, q75``: ``samples`` rows per planner
+    (in order of first appearance), n = the runs with a finite value there.
+    """
+    tau = np.linspace(0.0, 1.0, samples)
+    curves: dict[str, list[FloatArray]] = {}
+    for planner, _, ts in runs:
+        t = ts["t"].to_numpy(float)
+        lam = ts["info_lambda_min"].to_numpy(float)
+        ok = np.isfinite(t) & np.isfinite(lam)
+        if ok.sum() < 2 or t[ok][-1] <= t[ok][0]:
+            continue
+        t, lam = t[ok], lam[ok]
+        curves.setdefault(planner, []).append(np.interp(tau * t[-1], t, lam))
+    frames = []
+    for planner, rows in curves.items():
+        stack = np.vstack(rows)  # (runs, samples)
+        q25, med, q75 = np.nanquantile(stack, [0.25, 0.5, 0.75], axis=0)
+        frames.append(pd.DataFrame({"planner": planner, "tau": tau,
+                                    "n": np.isfinite(stack).sum(axis=0), "median": med,
+                                    "q25": q25, "q75": q75}))
+    return (pd.concat(frames, ignore_index=True) if frames else
+            pd.DataFrame(columns=["planner", "tau", "n", "median", "q25", "q75"]))
+
+
+def lambda_band_figure(band: pd.DataFrame, planners: Sequence[str], width: float,
+                       title: str = "") -> Plot:
+    """The :func:`lambda_band` table drawn: per planner the median (line) and the IQR (band)."""
+    with _style():
+        fig = _new_figure(width, 2.4 if width < NARROW else 2.9)
+        ax = fig.subplots()
+        for i, planner in enumerate(planners):
+            rows = band[band["planner"] == planner]
+            if rows.empty:
+                continue
+            color = palette.planner_color(planner)
+            n = int(rows["n"].max())
+            ax.fill_between(rows["tau"], rows["q25"], rows["q75"], color=color, alpha=0.18,
+                            lw=0)
+            ax.plot(rows["tau"], rows["median"], color=color, ls=_style_of(i), lw=1.3,
+                    label=f"{planner} (n = {n})")
+        ax.set_xlabel(r"normalised time $t\,/\,t_f$")
+        ax.set_ylabel(r"$\lambda_{\min}(P^{-1})$")
+        ax.set_xlim(0.0, 1.0)
+        ax.grid(True)
+        if ax.lines:
+            ax.legend(loc="best")
+        if title:
+            ax.set_title(title)
+    return Plot(fig, band.reset_index(drop=True))
+
+
+# ---------------------------------------------------------------------------------------------
+# Fig. 2: box plots with every run, paired by seed
+
+
+def box_figure(frame: pd.DataFrame, planners: Sequence[str], metrics: Sequence[str],
+               width: float, title: str = "") -> Plot:
+    """Fig. 2 of the paper: per metric, a box per planner, every run a dot, seeds paired.
+
+    ``frame`` holds the ok runs (columns ``planner``, ``seed`` and the metrics). Boxes show the
+    quartiles and whiskers at 1.5 IQR (no fliers: the dots show every run). A thin grey line
+    joins the runs of one seed of neighbouring planners (the same seed gives every planner the
+    same initial path and noise: the paired design). Each seed has one horizontal offset for
+    all planners, drawn from ``default_rng(SeedSequence(0))``.
+
+    Returns
+    -------
+    Plot
+        data columns ``metric, planner, seed, value`` (finite values only).
+    """
+    data = []
+    with _style():
+        fig = _new_figure(width, 2.6 if width < NARROW else 3.0)
         axes = np.atleast_1d(fig.subplots(1, len(metrics), squeeze=False)[0])
+        seeds = sorted(int(s) for s in pd.unique(frame["seed"])) if "seed" in frame else []
         rng = np.random.default_rng(np.random.SeedSequence(0))
+        offset = dict(zip(seeds, rng.uniform(-JITTER, JITTER, size=len(seeds)), strict=True))
+        slot = width / max(len(metrics), 1) / max(len(planners), 1)
         for ax, metric in zip(axes, metrics, strict=True):
-            groups = [finite(frame.loc[frame["planner"] == p, metric]) for p in planners]
+            values: dict[str, dict[int, float]] = {}
+            for p in planners:
+                rows = frame[frame["planner"] == p]
+                v = pd.to_numeric(rows[metric], errors="coerce").to_numpy(float)
+                s = rows["seed"].to_numpy(int)
+                good = np.isfinite(v)
+                values[p] = dict(zip(s[good].tolist(), v[good].tolist(), strict=True))
+                data.append(pd.DataFrame({"metric": metric, "planner": p, "seed": s[good],
+                                          "value": v[good]}))
+            for i in range(len(planners) - 1):  # the pairing, beneath everything
+                a, b = values[planners[i]], values[planners[i + 1]]
+                for seed in sorted(a.keys() & b.keys()):
+                    dx = offset[seed]
+                    ax.plot([i + 1 + dx, i + 2 + dx], [a[seed], b[seed]],
+                            color=palette.FIGURE_PAIRING, lw=0.4, alpha=0.6, zorder=1)
+            groups = [np.array(list(values[p].values()), float) for p in planners]
             filled = [i for i, g in enumerate(groups) if g.size]
             if filled:
-                boxes = ax.boxplot([groups[i] for i in filled], positions=[i + 1 for i in filled],
-                                   widths=0.5, showfliers=False, patch_artist=True,
-                                   medianprops={"color": "black"})
+                boxes = ax.boxplot([groups[i] for i in filled],
+                                   positions=[i + 1 for i in filled], widths=0.5,
+                                   showfliers=False, patch_artist=True, zorder=2,
+                                   medianprops={"color": palette.FIGURE_MEDIAN, "lw": 1.2},
+                                   boxprops={"lw": 0.7}, whiskerprops={"lw": 0.7},
+                                   capprops={"lw": 0.7})
                 for patch, i in zip(boxes["boxes"], filled, strict=True):
-                    patch.set_facecolor(planner_color(planners[i], i))
-                    patch.set_alpha(0.35)
-            for i, g in enumerate(groups):
-                jitter = rng.uniform(-JITTER, JITTER, size=g.size)
-                ax.plot(i + 1 + jitter, g, "o", ms=3.5, color=planner_color(planners[i], i),
-                        alpha=0.85, ls="none")
-            ax.set_xticks(range(1, len(planners) + 1),
-                          [f"{p}\n(n={g.size})" for p, g in zip(planners, groups, strict=True)])
+                    patch.set_facecolor(palette.planner_color(planners[i]))
+                    patch.set_alpha(0.3)
+            for i, p in enumerate(planners):
+                seeds_p = list(values[p].keys())
+                xs = np.array([i + 1 + offset[s] for s in seeds_p])
+                ax.plot(xs, list(values[p].values()), "o", ms=2.8, ls="none", zorder=3,
+                        color=palette.planner_color(p), alpha=0.9, mec="white", mew=0.3)
+            if slot >= 0.5:
+                ax.set_xticks(range(1, len(planners) + 1),
+                              [f"{p}\nn={g.size}" for p, g in zip(planners, groups, strict=True)])
+            else:  # narrow slots: one slanted line per planner
+                ax.set_xticks(range(1, len(planners) + 1),
+                              [f"{p} ({g.size})" for p, g in zip(planners, groups, strict=True)],
+                              rotation=40, ha="right", rotation_mode="anchor")
             ax.set_xlim(0.4, len(planners) + 0.6)
             if _wide(np.concatenate(groups) if groups else np.empty(0), LOG_Y_SPAN):
                 ax.set_yscale("log")
-            ax.set_title(METRIC_LABELS.get(metric, metric), fontsize=10)
-            ax.grid(True, axis="y", lw=0.3)
+            ax.set_title(METRIC_LABELS.get(metric, metric))
+            ax.grid(True, axis="y")
         if title:
-            fig.suptitle(title, fontsize=11)
-    return fig
+            fig.suptitle(title)
+    frame_out = (pd.concat(data, ignore_index=True) if data else
+                 pd.DataFrame(columns=["metric", "planner", "seed", "value"]))
+    return Plot(fig, frame_out)
 
 
 # ---------------------------------------------------------------------------------------------
 # Trends over a parameter grid
 
 
-def trend_figure(
-    frame: pd.DataFrame, planners: Sequence[str], metric: str, param: str,
-    others: Sequence[str] = (),
-) -> Figure:
-    """Median and IQR band of ``metric`` against the swept ``param``, one line per planner.
+def trend_table(frame: pd.DataFrame, planners: Sequence[str], metric: str, param: str,
+                others: Sequence[str] = ()) -> pd.DataFrame:
+    """Median of ``metric`` and its bootstrap CI per planner and grid point.
 
-    ``frame`` holds the ok runs of every grid point (columns ``planner``, ``param``, ``metric``
-    and ``others``). With further swept parameters ``others``, one panel per combination of their
-    values. A numeric parameter spanning more than :data:`LOG_X_SPAN` gets a log axis; a
-    non-numeric one is placed at 0, 1, ... in sorted order.
+    ``frame`` holds the ok runs of every grid point (columns ``planner``, ``param``, ``metric``,
+    ``others``). The interval is :func:`sensectl.report.stats.bootstrap_median_ci` (percentile,
+    seeded: the same runs give the same interval).
+
+    Returns
+    -------
+    DataFrame with columns ``*others, param, planner, n, median, ci_low, ci_high`` (one row per
+    combination present; ``n`` finite values; CI NaN below the stats module's smallest group).
     """
-    with mplstyle.context("default"):
-        combos: list[tuple[object, ...]] = (
+    rows = []
+    keys = [*others, param]
+    for combo, sub in frame.groupby(keys, sort=True, dropna=True) if keys else []:
+        combo = combo if isinstance(combo, tuple) else (combo,)
+        for planner in planners:
+            v: FloatArray = (finite(sub.loc[sub["planner"] == planner, metric])
+                             if metric in sub else np.empty(0))
+            if not len(v):
+                continue
+            low, high = bootstrap_median_ci(v)
+            rows.append({**dict(zip(keys, combo, strict=True)), "planner": planner,
+                         "n": len(v), "median": float(np.median(v)), "ci_low": low,
+                         "ci_high": high})
+    return pd.DataFrame(rows, columns=[*keys, "planner", "n", "median", "ci_low", "ci_high"])
+
+
+def trend_figure(frame: pd.DataFrame, planners: Sequence[str], metric: str, param: str,
+                 width: float, others: Sequence[str] = ()) -> Plot:
+    """Median of ``metric`` against the swept ``param`` with its bootstrap CI, per planner.
+
+    With further swept parameters ``others``, one panel per combination of their values
+    (wrapped into rows at narrow widths). A numeric parameter spanning more than
+    :data:`LOG_X_SPAN` gets a log axis; a non-numeric one is placed at 0, 1, ... in sorted
+    order. The planners' markers are offset slightly so that their intervals do not overlap.
+
+    Returns
+    -------
+    Plot
+        data: :func:`trend_table`.
+    """
+    table = trend_table(frame, planners, metric, param, others)
+    with _style():
+        combos: list[tuple[Any, ...]] = (
             sorted({tuple(r) for r in frame[list(others)].itertuples(index=False)}, key=str)
             if others else [()]
         )
-        fig = _new_figure(5.6 * len(combos), 4.2)
-        axes = np.atleast_1d(fig.subplots(1, len(combos), squeeze=False)[0])
+        ncols = max(1, min(len(combos), int(width // 2.3)))
+        nrows = math.ceil(len(combos) / ncols)
+        fig = _new_figure(width, (2.5 if width < NARROW else 2.9) * nrows + 0.4)
+        axes = list(np.atleast_2d(fig.subplots(nrows, ncols, squeeze=False)).ravel())
+        for extra in axes[len(combos):]:
+            extra.set_visible(False)
         numeric = pd.api.types.is_numeric_dtype(frame[param])
         levels = sorted(frame[param].dropna().unique(),
                         key=lambda v: float(v) if numeric else str(v))
         position = {v: (float(v) if numeric else float(k)) for k, v in enumerate(levels)}
-        for ax, combo in zip(axes, combos, strict=True):
-            sub = frame
+        values = np.array(list(position.values()), dtype=float)
+        log_x = bool(numeric and _wide(values, LOG_X_SPAN))
+        handles: dict[str, Any] = {}
+        for ax, combo in zip(axes, combos, strict=False):
+            sub = table
             for name, value in zip(others, combo, strict=True):
                 sub = sub[sub[name] == value]
             for i, planner in enumerate(planners):
                 rows = sub[sub["planner"] == planner]
-                xs, med, q25, q75 = [], [], [], []
-                for level in levels:
-                    v = finite(rows.loc[rows[param] == level, metric])
-                    if v.size:
-                        xs.append(position[level])
-                        lo, mid, hi = np.quantile(v, [0.25, 0.5, 0.75])
-                        med.append(mid)
-                        q25.append(lo)
-                        q75.append(hi)
-                if not xs:
+                if rows.empty:
                     continue
-                color = planner_color(planner, i)
-                ax.plot(xs, med, "o-", color=color, lw=1.6, ms=4, label=f"{planner} median")
-                ax.fill_between(xs, q25, q75, color=color, alpha=0.2, lw=0)
-            values = np.array(list(position.values()), dtype=float)
-            if numeric and _wide(values, LOG_X_SPAN):
+                shift = (i - (len(planners) - 1) / 2.0) * DODGE
+                base = np.array([position[v] for v in rows[param]], dtype=float)
+                if log_x:
+                    step = np.log(values.max() / values.min()) / max(len(values) - 1, 1)
+                    xs = base * np.exp(shift * step)
+                else:
+                    step = float(np.ptp(values)) / max(len(values) - 1, 1) or 1.0
+                    xs = base + shift * step
+                med = rows["median"].to_numpy(float)
+                lo = rows["ci_low"].to_numpy(float)
+                hi = rows["ci_high"].to_numpy(float)
+                err = np.vstack([np.where(np.isfinite(lo), med - lo, 0.0),
+                                 np.where(np.isfinite(hi), hi - med, 0.0)])
+                color = palette.planner_color(planner)
+                line = ax.errorbar(xs, med, yerr=err, color=color, ls=_style_of(i), lw=1.1,
+                                   marker="o", ms=3.2, capsize=2.0, elinewidth=0.8)
+                handles.setdefault(planner, line)
+            if log_x:
                 ax.set_xscale("log")
                 ax.minorticks_off()
-            # ticks at the grid's own values
             ax.set_xticks(values, [f"{v:.4g}" if numeric else str(v) for v in levels])
-            y = finite(sub[metric]) if metric in sub else np.empty(0)
+            y = finite(frame[metric]) if metric in frame else np.empty(0)
             if _wide(y, LOG_Y_SPAN):
                 ax.set_yscale("log")
             ax.set_xlabel(param)
             ax.set_ylabel(METRIC_LABELS.get(metric, metric))
             label = ", ".join(f"{n} = {v}" for n, v in zip(others, combo, strict=True))
-            ax.set_title(label or f"{METRIC_LABELS.get(metric, metric)} vs {param}", fontsize=10)
-            ax.grid(True, lw=0.3)
-            if ax.lines:
-                ax.legend(fontsize=8, loc="best")
-        fig.suptitle("median and interquartile range over seeds (ok runs)", fontsize=10)
-    return fig
+            if label:
+                ax.set_title(label)
+            ax.grid(True)
+        _legend_below(fig, list(handles.values()), list(handles), len(handles))
+        fig.suptitle(f"median and its {CI_LEVEL:.0%} bootstrap interval over seeds (ok runs)"
+                     if width >= NARROW else f"median, {CI_LEVEL:.0%} bootstrap interval")
+    return Plot(fig, table)

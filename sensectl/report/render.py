@@ -1,9 +1,13 @@
 """The report as a document: its content (:func:`document`), and Markdown, HTML and JSON forms.
 
-The document is a flat list of blocks (headings, paragraphs, tables, images) built once from a
-:class:`ReportData`; :func:`to_markdown` and :func:`to_html` only differ in syntax, so the two
-files always say the same thing. The HTML is self-contained: inline CSS and the figures embedded
-as base64 PNG. :func:`to_json` gives every number of the report with NaN as ``None``.
+The document is a flat list of blocks (:mod:`sensectl.report.blocks`: headings, paragraphs,
+tables, images) built once from a :class:`ReportData`; :func:`to_markdown` and :func:`to_html`
+only differ in syntax, so the two files always say the same thing, and
+:mod:`sensectl.report.latex` writes the named tables. Numbers are formatted once, here
+(:func:`num`, :func:`pval`), so every form has the same digits. The HTML is self-contained
+(inline CSS, the figures embedded as base64 PNG or SVG, their other files linked) and fits a
+1,400-pixel-wide window: wide tables wrap their headers and break a cell only between a number
+and its interval. :func:`to_json` gives every number of the report with NaN as ``None``.
 """
 
 from __future__ import annotations
@@ -12,7 +16,8 @@ import base64
 import html
 import json
 import math
-from collections.abc import Iterable, Mapping
+import re
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +25,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sensectl.report import latex
+from sensectl.report.blocks import Block, Heading, Image, Paragraph, Table, TexTable
 from sensectl.report.stats import (
     BOOTSTRAP_RESAMPLES,
     CI_LEVEL,
@@ -44,10 +51,12 @@ DIGITS = 4
 
 @dataclass(frozen=True)
 class FigureRef:
-    """A figure of the report: its path relative to the report folder and its caption."""
+    """A figure of the report: the file shown (PNG or SVG, relative to the report folder), its
+    caption, and its other files (other formats and widths, the data as CSV)."""
 
     path: str
     caption: str
+    files: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -83,37 +92,6 @@ class ReportData:
     @property
     def has_grid(self) -> bool:
         return any(s.point is not None for s in self.sections)
-
-
-# ---------------------------------------------------------------------------------------------
-# Blocks
-
-
-@dataclass(frozen=True)
-class Heading:
-    text: str
-    level: int = 2
-
-
-@dataclass(frozen=True)
-class Paragraph:
-    text: str
-
-
-@dataclass(frozen=True)
-class Table:
-    header: tuple[str, ...]
-    rows: tuple[tuple[str, ...], ...]
-    caption: str = ""
-
-
-@dataclass(frozen=True)
-class Image:
-    path: str
-    caption: str
-
-
-Block = Heading | Paragraph | Table | Image
 
 
 # ---------------------------------------------------------------------------------------------
@@ -158,6 +136,34 @@ def _section_title(section: Section) -> str:
 # Tables of the document
 
 
+#: LaTeX names of the metrics (P mixes m² and rad²: its eigenvalues and trace have no unit).
+METRIC_TEX: dict[str, str] = {
+    "cov_lambda_max": r"$\lambda_{\max}(P(t_f))$, consistent",
+    "cov_trace": r"$\mathrm{tr}\,P(t_f)$, consistent",
+    "actual_cov_lambda_max": r"$\lambda_{\max}(P(t_f))$, actual",
+    "actual_cov_trace": r"$\mathrm{tr}\,P(t_f)$, actual",
+    "info_lambda_min": r"$\lambda_{\min}(P^{-1}(t_f))$, consistent",
+    "nees": r"NEES$(t_f)$",
+    "energy": r"energy [\si{\metre}]",
+    "wall_s": r"wall time [\si{\second}]",
+}
+_NO_UNIT = ("$P$ mixes \\si{\\metre\\squared} and \\si{\\radian\\squared}: its eigenvalues and "
+            "trace (and those of $P^{-1}$) carry no single unit")
+
+
+def _selection(section: Section) -> str:
+    """Which run each Table I row is: "cre: seed 2, the median ...; og: ..." ("" if none)."""
+    sel = section.table1.get("selection")
+    if sel is None:
+        return ""
+    return "; ".join(f"{p}: {s}" for p, s in zip(section.table1["planner"], sel, strict=True))
+
+
+def _suffix(section: Section) -> str:
+    """File-name suffix of a section's tables and figures: "" or "_<point>"."""
+    return "" if section.point is None else f"_{section.point}"
+
+
 def _table1(section: Section) -> Table:
     header = ("planner", "seed", "x [m]", "y [m]", "θ [rad]", "x̂ [m]", "ŷ [m]", "θ̂ [rad]",
               "e_x [1e-3 m]", "e_y [1e-3 m]", "e_θ [1e-3 rad]",
@@ -179,7 +185,25 @@ def _table1(section: Section) -> Table:
                          *(num(paper[c]) for c in state),
                          *(num(1e3 * paper[c]) for c in errors),
                          num(paper["info_lambda_min"]), num(paper["info_lambda_max"]), "–", "–"))
-    return Table(header, tuple(rows))
+    m, rad, mm, mrad = (r"[\si{\metre}]", r"[\si{\radian}]", r"[\si{\milli\metre}]",
+                        r"[\si{\milli\radian}]")
+    tex = TexTable(
+        header=("planner", "seed", f"$x$ {m}", f"$y$ {m}", rf"$\theta$ {rad}",
+                rf"$\hat{{x}}$ {m}", rf"$\hat{{y}}$ {m}", rf"$\hat{{\theta}}$ {rad}",
+                f"$e_x$ {mm}", f"$e_y$ {mm}", rf"$e_\theta$ {mrad}",
+                r"$\lambda_{\min}$", r"$\lambda_{\max}$", r"$\lambda_{\min}$",
+                r"$\lambda_{\max}$"),
+        groups=(("", 2), ("$q(t_f)$", 3), (r"$\hat{q}(t_f)$", 3),
+                (r"$e(t_f) = \hat{q} - q$", 3), (r"$P^{-1}$, consistent", 2),
+                (r"$P^{-1}$, filter", 2)),
+        title=r"The state at $t_f$ and the eigenvalues of $P^{-1}(t_f)$ (the paper's Table I)",
+        note="Each row is one run (" + latex.text(_selection(section)) + "); errors in "
+        "thousandths as in the paper"
+        + ("; rows marked (paper): the paper's Table I" if section.table1_like else "")
+        + r"; $P^{-1}$ mixes \si{\per\metre\squared} and \si{\per\radian\squared}: its "
+        "eigenvalues carry no single unit",
+    )
+    return Table(header, tuple(rows), name=f"table1{_suffix(section)}", tex=tex)
 
 
 def _describe(section: Section) -> Table:
@@ -191,7 +215,24 @@ def _describe(section: Section) -> Table:
             med, lo, hi = rec[f"{m}_median"], rec[f"{m}_q25"], rec[f"{m}_q75"]
             cells.append("–" if _missing(med) else f"{num(med)} [{num(lo)}, {num(hi)}]")
         rows.append(tuple(cells))
-    return Table(tuple(header), tuple(rows), "median [25 %, 75 %] over the ok runs")
+    # LaTeX: one row per metric, one column per planner (a paper's table grows down, not
+    # across), the quartiles under the median
+    recs = section.describe.to_dict("records")
+
+    def cell(rec: Mapping[Any, Any], m: str) -> str:
+        med, lo, hi = rec[f"{m}_median"], rec[f"{m}_q25"], rec[f"{m}_q75"]
+        if _missing(med):
+            return "--"
+        return latex.stacked([latex.text(num(med)), latex.text(f"[{num(lo)}, {num(hi)}]")])
+
+    tex = TexTable(
+        header=("metric", *(f"{latex.text(str(r['planner']))} ($n = {int(r['n'])}$)"
+                            for r in recs)),
+        rows=tuple((METRIC_TEX[m], *(cell(r, m) for r in recs)) for m in DESCRIBE_METRICS),
+        note=r"Median and [\num{25} \%, \num{75} \%] over the ok runs; " + _NO_UNIT,
+    )
+    return Table(tuple(header), tuple(rows), "median [25 %, 75 %] over the ok runs",
+                 name=f"medians{_suffix(section)}", tex=tex)
 
 
 def _preplanning(section: Section) -> Table:
@@ -207,8 +248,12 @@ def _preplanning(section: Section) -> Table:
         rows.append((str(r["planner"]), num(r["n"]), str(r["preplanners"]),
                      num(r["preplan_value"]), num(r["optimum_value"]), gap,
                      num(r["gap_max"]), distinct))
+    tex = TexTable(header=("planner", "$n$", "pre-planner", "$J(t_0)$, pre-plan",
+                           "$J(t_0)$, optimum", r"gap $1 - J_\mathrm{pre}/J_\mathrm{opt}$",
+                           "largest gap", "distinct local optima"))
     return Table(header, tuple(rows), "medians over the ok runs; the gap as median [25 %, 75 %]; "
-                                      "distinct optima as median [min, max]")
+                                      "distinct optima as median [min, max]",
+                 name=f"preplanning{_suffix(section)}", tex=tex)
 
 
 def _nees(section: Section) -> Table:
@@ -219,7 +264,7 @@ def _nees(section: Section) -> Table:
          num(r["within"]))
         for r in section.nees.to_dict("records")
     )
-    return Table(header, rows)
+    return Table(header, rows, name=f"nees{_suffix(section)}")
 
 
 def verdict(row: Mapping[Any, Any], alpha: float = ALPHA) -> str:
@@ -234,7 +279,7 @@ def verdict(row: Mapping[Any, Any], alpha: float = ALPHA) -> str:
     return f"{row['a'] if a_smaller == lower_better else row['b']} better"
 
 
-def _comparisons(frame: pd.DataFrame) -> Table:
+def _comparisons(frame: pd.DataFrame, name: str = "") -> Table:
     header = ("metric", "a", "b", "n_a", "n_b", "median a", "median b",
               f"median a − b [{CI_LEVEL:.0%} CI]", "rank-sum z", "p", "p Holm",
               "CLES P(a<b)", "rank-biserial", "pairs", "signed-rank W", "p", "p Holm",
@@ -248,7 +293,30 @@ def _comparisons(frame: pd.DataFrame) -> Table:
                      num(r["cles"], 3), num(r["rank_biserial"], 3), num(r["n_pairs"]),
                      num(r["signedrank_stat"]), pval(r["signedrank_p"]),
                      pval(r["signedrank_p_holm"]), verdict(r)))
-    return Table(header, tuple(rows))
+    # LaTeX: what a paper quotes (p, Holm p, CLES, CI), each metric a label row over its pairs
+    keep = (1, 2, 3, 4, 7, 9, 10, 11, 13, 15, 16, 17)
+    tex_rows: list[tuple[str, ...]] = []
+    rules: list[int] = []
+    previous = None
+    for row in rows:
+        if row[0] != previous:
+            rules.append(len(tex_rows))
+            tex_rows.append((METRIC_TEX.get(row[0], latex.text(row[0])),))
+            previous = row[0]
+        tex_rows.append(tuple(latex.text(row[j].removesuffix(" better")) for j in keep))
+    tex = TexTable(
+        header=("$a$", "$b$", "$n_a$", "$n_b$",
+                rf"median $a - b$ [\num{{{CI_LEVEL * 100:g}}}\,\% CI]", "$p$", "Holm $p$",
+                "CLES", "pairs", "$p$", "Holm $p$", "better"),
+        rows=tuple(tex_rows), rules=tuple(rules),
+        groups=(("", 5), ("rank-sum", 2), ("", 1), ("signed-rank", 3), ("", 1)),
+        note=("Two-sided Wilcoxon tests; Holm's correction over every row of the report's "
+              "stats.csv per test kind; CLES $= P(a < b) + P(a = b)/2$; the interval is a "
+              f"percentile bootstrap of the median difference (\\num{{{BOOTSTRAP_RESAMPLES}}} "
+              "resamples, fixed seed); pairs: the seeds both planners finished ok; better: "
+              f"the planner the Holm-adjusted rank-sum test favours at $p < \\num{{{ALPHA:g}}}$"),
+    )
+    return Table(header, tuple(rows), name=name, tex=tex)
 
 
 def _frame_table(frame: pd.DataFrame, caption: str = "") -> Table:
@@ -276,7 +344,17 @@ def _grid_overview(data: ReportData, metric: str) -> Table:
                 rec = r.iloc[0]
                 cells.append(f"{num(rec['median_diff'])} ({pval(rec['ranksum_p_holm'])})")
         rows.append(tuple(cells))
-    return Table(header, tuple(rows))
+    # LaTeX: the planners' medians per grid point (the pairs' tests: comparisons_<point>.tex)
+    width = 1 + len(data.grid_params) + len(data.planners)
+    tex = TexTable(
+        header=tuple(latex.text(h) for h in header[:width]),
+        rows=tuple(tuple(latex.text(c) for c in r[:width]) for r in rows),
+        title=METRIC_TEX.get(metric, latex.text(metric)) + " per grid point",
+        note=("Median over the ok runs per planner and grid point, their number in brackets; "
+              "the tests between planners are in each point's comparisons table"),
+    )
+    return Table(header, tuple(rows), "median (n) per planner; median difference (Holm p) "
+                 "per pair", name=f"grid_{metric}", tex=tex)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -396,9 +474,7 @@ def _section_blocks(section: Section, level: int) -> list[Block]:
     n_ok = int(section.describe["n"].sum())
     if n_ok == 0:
         blocks.append(Paragraph("No ok run here: nothing to tabulate."))
-    sel = section.table1.get("selection")
-    selection = "; ".join(f"{p}: {s}" for p, s in zip(section.table1["planner"], sel,
-                                                          strict=True)) if sel is not None else ""
+    selection = _selection(section)
     blocks.append(Heading("Table I: the state at t_f and the eigenvalues of P⁻¹(t_f)", level + 1))
     note = ("Each planner's row is one run: " + selection + ". Errors e = q̂ − q (angle "
             "wrapped), in thousandths as in the paper.") if selection else ""
@@ -425,10 +501,10 @@ def _section_blocks(section: Section, level: int) -> list[Block]:
     note_p = _min_p_note(section)
     if note_p is not None:
         blocks.append(note_p)
-    blocks.append(_comparisons(section.comparisons))
+    blocks.append(_comparisons(section.comparisons, f"comparisons{_suffix(section)}"))
     if section.figures:
         blocks.append(Heading("Figures", level + 1))
-        blocks.extend(Image(f.path, f.caption) for f in section.figures)
+        blocks.extend(Image(f.path, f.caption, f.files) for f in section.figures)
     return blocks
 
 
@@ -457,7 +533,7 @@ def document(data: ReportData) -> list[Block]:
         for metric in HEADLINE_METRICS:
             blocks.append(Heading(METRIC_LABELS[metric], 3))
             blocks.append(_grid_overview(data, metric))
-        blocks.extend(Image(f.path, f.caption) for f in data.trends)
+        blocks.extend(Image(f.path, f.caption, f.files) for f in data.trends)
     for section in data.sections:
         blocks.extend(_section_blocks(section, 2))
     manifest = {k: v for k, v in data.manifest.items() if k != "scenario"}
@@ -497,30 +573,75 @@ def to_markdown(blocks: Iterable[Block]) -> str:
                 lines.append(f"*{b.caption}*")
             out.append("\n".join(lines))
         else:
-            out.append(f"![{Path(b.path).stem}]({b.path})\n\n*{b.caption}*")
+            files = _files_text(b, lambda label, rel: f"[{label}]({rel})")
+            out.append(f"![{Path(b.path).stem}]({b.path})\n\n*{b.caption}*"
+                       + (f"\n\n{files}" if files else ""))
     return "\n\n".join(out) + "\n"
+
+
+def _files_text(image: Image, link: Callable[[str, str], str]) -> str:
+    """"Files: pdf · svg · data (csv)" with each name a link (relative to the report folder)."""
+    if not image.files:
+        return ""
+    links = []
+    for rel in image.files:
+        path = Path(rel)
+        folder = path.parent.relative_to(Path(image.path).parent).as_posix()
+        label = path.suffix.lstrip(".") if folder == "." else f"{folder}/{path.name}"
+        links.append(link("data (csv)" if label == "csv" else label, rel))
+    return "Files: " + " · ".join(links)
 
 
 # ---------------------------------------------------------------------------------------------
 # HTML
 
+#: Width [px] the page is laid out for; the tables wrap their headers (and long text) to fit it.
+PAGE_WIDTH = 1400
 _CSS = """
-body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 2em auto;
-       max-width: 1200px; padding: 0 1em; color: #222; line-height: 1.45; }
+body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 1.5em auto;
+       max-width: 1320px; padding: 0 1em; color: #222; line-height: 1.45; }
 h1 { border-bottom: 2px solid #444; } h2 { border-bottom: 1px solid #bbb; margin-top: 2em; }
-table { border-collapse: collapse; margin: 0.8em 0; font-size: 0.85em; display: block;
-        overflow-x: auto; }
-th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: right; white-space: nowrap; }
-th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
+p { max-width: 75em; }
+table { border-collapse: collapse; margin: 0.8em 0; font-size: 0.8em; max-width: 100%; }
+th, td { border: 1px solid #ccc; padding: 0.2em 0.4em; text-align: right; }
+th { background: #f0f0f0; vertical-align: bottom; } td { vertical-align: top; }
+.n { white-space: nowrap; }
+td:first-child, th:first-child { text-align: left; }
 tr:nth-child(even) td { background: #fafafa; }
+table.text td { overflow-wrap: anywhere; text-align: left; }
+table.text td:first-child { white-space: nowrap; }
 caption { caption-side: bottom; font-style: italic; text-align: left; padding-top: 0.3em; }
-figure { margin: 1.2em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
-figcaption { font-style: italic; font-size: 0.9em; }
+figure { margin: 1.2em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
+figcaption { font-style: italic; font-size: 0.9em; max-width: 75em; }
+.files { font-size: 0.85em; font-style: normal; }
 """
+#: Tables whose cells are long text (the manifest, the scenario): they wrap, numbers do not.
+TEXT_TABLE_HEADERS: tuple[tuple[str, ...], ...] = (("entry", "value"), ("parameter", "value"))
+_MIME = {".png": "image/png", ".svg": "image/svg+xml"}
+
+
+#: A number (or interval) of a cell: kept on one line; a cell wraps only between them.
+_UNBREAKABLE = re.compile(r"\[[^\]]*\]|\([^)]*\)|[^\s\[(]+")
+
+
+def _html_cell(text: str) -> str:
+    """A cell's text, escaped, with each number and each bracketed interval unbreakable: a
+    wide table wraps "0.041 [0.040, 0.042]" between the median and its interval, never inside
+    one."""
+    out, end = [], 0
+    for match in _UNBREAKABLE.finditer(text):
+        out.append(html.escape(text[end:match.start()]))
+        piece = match.group()
+        out.append(f'<span class="n">{html.escape(piece)}</span>' if " " in piece
+                   else html.escape(piece))
+        end = match.end()
+    out.append(html.escape(text[end:]))
+    return "".join(out)
 
 
 def to_html(blocks: Iterable[Block], title: str, report_dir: Path) -> str:
-    """A self-contained HTML page: inline CSS, images read from ``report_dir`` as base64 PNG."""
+    """A self-contained HTML page: inline CSS, images read from ``report_dir`` and embedded
+    (PNG or SVG as base64); the figures' other files are linked (relative paths)."""
     esc = html.escape
     body: list[str] = []
     for b in blocks:
@@ -531,16 +652,21 @@ def to_html(blocks: Iterable[Block], title: str, report_dir: Path) -> str:
                 body.append(f"<p>{esc(b.text)}</p>")
         elif isinstance(b, Table):
             head = "".join(f"<th>{esc(h)}</th>" for h in b.header)
-            rows = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>"
+            rows = "".join("<tr>" + "".join(f"<td>{_html_cell(c)}</td>" for c in row) + "</tr>"
                            for row in b.rows)
             caption = f"<caption>{esc(b.caption)}</caption>" if b.caption else ""
-            body.append(f"<table>{caption}<thead><tr>{head}</tr></thead>"
+            kind = ' class="text"' if b.header in TEXT_TABLE_HEADERS else ""
+            body.append(f"<table{kind}>{caption}<thead><tr>{head}</tr></thead>"
                         f"<tbody>{rows}</tbody></table>")
         else:
+            mime = _MIME[Path(b.path).suffix]
             data = base64.b64encode((report_dir / b.path).read_bytes()).decode("ascii")
-            body.append(f'<figure><img alt="{esc(b.caption)}" src="data:image/png;base64,{data}">'
-                        f"<figcaption>{esc(b.caption)}</figcaption></figure>")
+            files = _files_text(b, lambda label, rel: f'<a href="{esc(rel)}">{esc(label)}</a>')
+            files_html = f' <span class="files">{files}</span>' if files else ""
+            body.append(f'<figure><img alt="{esc(b.caption)}" src="data:{mime};base64,{data}">'
+                        f"<figcaption>{esc(b.caption)}{files_html}</figcaption></figure>")
     return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
             f"<title>{esc(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
             + "\n".join(body) + "\n</body>\n</html>\n")
 
@@ -580,10 +706,13 @@ def _section_json(section: Section) -> dict[str, Any]:
         "preplanning": section.preplanning,
         "comparisons": section.comparisons,
         "figures": [f.path for f in section.figures],
+        "figure_files": {f.path: list(f.files) for f in section.figures},
+        "tables": [f"tables/{t.name}.tex" for t in _section_blocks(section, 2)
+                   if isinstance(t, Table) and t.name],
     }
 
 
-def to_json(data: ReportData, paths: Mapping[str, Path] | None = None) -> dict[str, Any]:
+def to_json(data: ReportData, paths: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Every number of the report as JSON-able data (no NaN: ``None``)."""
     out: dict[str, Any] = {
         "name": data.name,
@@ -595,6 +724,7 @@ def to_json(data: ReportData, paths: Mapping[str, Path] | None = None) -> dict[s
         "not_ok": data.not_ok,
         "sections": [_section_json(s) for s in data.sections],
         "trend_figures": [f.path for f in data.trends],
+        "trend_figure_files": {f.path: list(f.files) for f in data.trends},
         "conventions": {
             "cles": "P(a < b) + 0.5 P(a = b)",
             "rank_biserial": "2 cles - 1 = P(a < b) - P(a > b)",

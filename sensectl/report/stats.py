@@ -201,6 +201,12 @@ def signed_rank(a: ArrayLike, b: ArrayLike) -> SignedRank:
     return SignedRank(n_pairs, float(res.statistic), float(res.pvalue))
 
 
+def _resampled_medians(x: FloatArray, rng: np.random.Generator, resamples: int) -> FloatArray:
+    """Medians of ``resamples`` resamples of ``x`` with replacement (one index array of shape
+    (resamples, n) drawn from ``rng``), shape (resamples,)."""
+    return np.median(x[rng.integers(0, x.size, size=(resamples, x.size))], axis=1)
+
+
 def bootstrap_median_diff_ci(
     a: ArrayLike,
     b: ArrayLike,
@@ -210,7 +216,8 @@ def bootstrap_median_diff_ci(
     """Percentile bootstrap interval of median(a) - median(b); deterministic.
 
     The groups are resampled independently with replacement, ``resamples`` times, all at once
-    (index arrays of shape (resamples, n)), from ``default_rng(SeedSequence(0))``.
+    (index arrays of shape (resamples, n)), from ``default_rng(SeedSequence(0))``: a first,
+    then b.
 
     Returns
     -------
@@ -220,10 +227,31 @@ def bootstrap_median_diff_ci(
     if x.size < MIN_GROUP or y.size < MIN_GROUP:
         return float("nan"), float("nan")
     rng = np.random.default_rng(np.random.SeedSequence(0))
-    med_x = np.median(x[rng.integers(0, x.size, size=(resamples, x.size))], axis=1)
-    med_y = np.median(y[rng.integers(0, y.size, size=(resamples, y.size))], axis=1)
+    med_x = _resampled_medians(x, rng, resamples)
+    med_y = _resampled_medians(y, rng, resamples)
     tail = (1.0 - level) / 2.0
     low, high = np.quantile(med_x - med_y, [tail, 1.0 - tail])
+    return float(low), float(high)
+
+
+def bootstrap_median_ci(
+    a: ArrayLike,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    level: float = CI_LEVEL,
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of median(a); deterministic (the scheme and the seed of
+    :func:`bootstrap_median_diff_ci`: its interval for ``a`` alone).
+
+    Returns
+    -------
+    (low, high) : floats, NaN if ``a`` has fewer than :data:`MIN_GROUP` finite values.
+    """
+    x = finite(a)
+    if x.size < MIN_GROUP:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(np.random.SeedSequence(0))
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(_resampled_medians(x, rng, resamples), [tail, 1.0 - tail])
     return float(low), float(high)
 
 

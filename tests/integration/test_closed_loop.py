@@ -207,4 +207,4 @@ def test_a_singular_matrix_is_diverged(quick: RunConfig, monkeypatch: pytest.Mon
     monkeypatch.setattr(ekf, "information", singular)
     r = simulate.run(quick, "cre", 0)
     assert r.summary["status"] == "diverged"
-    assert r.summary["reason"] == "LinAlgError: Singular matrix"
+    assert r.summary["reason"].startswith("LinAlgError at t = 0.000 s (Singular matrix)")

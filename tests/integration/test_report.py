@@ -36,14 +36,18 @@ N_CTRL, DEGREE = 6, 3
 #: Runs that do not end ok: (planner, seed) -> (status, reason).
 NOT_OK = {("og", 4): ("diverged", "non-finite covariance at t = 3.2 s"),
           ("random", 5): ("timeout", "time cap 60 s reached")}
+#: Figures and LaTeX tables of each grid point (suffix _<point> on a grid).
+SECTION_FIGURES = ("fig1", "lambda_min_seed", "lambda_min_band", "fig2", "fig2_actual")
+SECTION_TABLES = ("table1", "medians", "preplanning", "nees", "comparisons")
 #: Medians of the synthetic cov_lambda_max per planner: CRE best, OG worst (as in Fig. 2).
 LEVEL = {"cre": 0.02, "og": 0.08, "random": 0.05}
 
 
-def scenario(sweep: dict[str, list[float]] | None) -> dict[str, Any]:
+def scenario(sweep: dict[str, list[float]] | None,
+             planners: tuple[str, ...] = PLANNERS) -> dict[str, Any]:
     """A resolved scenario with the paper's Table I set-up."""
     out: dict[str, Any] = {
-        "name": "synthetic", "seed": 2018, "seeds": len(SEEDS), "planners": list(PLANNERS),
+        "name": "synthetic", "seed": 2018, "seeds": len(SEEDS), "planners": list(planners),
         "robot": {"wheel_radius": 0.1, "wheel_base": 0.5, "speed": 1.0},
         "markers": {"positions": [[0.0, 1.0], [0.0, -1.0]], "noise": [0.9, 0.9], "scale": 1.0},
         "actuation": {"noise": [0.9, 0.9], "scale": 1.0},
@@ -62,7 +66,7 @@ def summary_row(planner: str, seed: int, scale: float, rng: np.random.Generator)
     row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, 0.0)
     status, reason = NOT_OK.get((planner, seed), ("ok", ""))
     growth = scale if planner == "og" else 1.0  # OG degrades with the actuation noise
-    lam_max = LEVEL[planner] * growth * float(np.exp(rng.normal(0.0, 0.2)))
+    lam_max = LEVEL.get(planner, 0.06) * growth * float(np.exp(rng.normal(0.0, 0.2)))
     row.update(planner=planner, seed=seed, status=status, reason=reason, t_final=10.9,
                energy=15.46, x=-2.5, y=-3.0, theta=-1.0, x_hat=-2.504, y_hat=-2.99,
                theta_hat=-1.001, err_x=-0.004, err_y=0.01, err_theta=-0.001,
@@ -81,7 +85,7 @@ def summary_row(planner: str, seed: int, scale: float, rng: np.random.Generator)
 def timeseries(seed: int, planner: str) -> pd.DataFrame:
     cols = timeseries_columns(2)
     t = np.linspace(0.0, 5.0, 51)
-    bend = {"cre": -0.4, "og": -0.2, "random": 0.1}[planner]
+    bend = {"cre": -0.4, "og": -0.2, "random": 0.1}.get(planner, -0.3)
     x, y = -10.0 + t, bend * t**2 / 5.0
     data = {c: np.zeros_like(t) for c in cols}
     data.update(t=t, s=t / 5.0, x=x, y=y, theta=np.arctan2(2 * bend * t / 5.0, 1.0),
@@ -107,14 +111,15 @@ def plan(planner: str) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(cols))
 
 
-def write_results(root: Path, grid: bool) -> Path:
-    """A results folder per the contract; with ``grid``, actuation.scale over :data:`SCALES`."""
+def write_results(root: Path, grid: bool, planners: tuple[str, ...] = PLANNERS,
+                  scales: tuple[float, ...] = SCALES) -> Path:
+    """A results folder per the contract; with ``grid``, actuation.scale over ``scales``."""
     rng = np.random.default_rng(np.random.SeedSequence(7))
-    sweep = {"actuation.scale": list(SCALES)} if grid else None
-    points = [(f"p{i:03d}", s) for i, s in enumerate(SCALES)] if grid else [(None, 1.0)]
+    sweep = {"actuation.scale": list(scales)} if grid else None
+    points = [(f"p{i:03d}", s) for i, s in enumerate(scales)] if grid else [(None, 1.0)]
     rows = []
     for point, scale in points:
-        for planner in PLANNERS:
+        for planner in planners:
             for seed in SEEDS:
                 row = summary_row(planner, seed, scale, rng)
                 if point is not None:
@@ -127,7 +132,7 @@ def write_results(root: Path, grid: bool) -> Path:
     results.atomic_write_parquet(root / results.SUMMARY, pd.DataFrame(rows))
     results.atomic_write_json(root / results.MANIFEST, {
         "schema_version": results.SCHEMA_VERSION, "sensectl_version": "0.1.0",
-        "git": {"commit": "0" * 40, "dirty": False}, "scenario": scenario(sweep)})
+        "git": {"commit": "0" * 40, "dirty": False}, "scenario": scenario(sweep, planners)})
     return root
 
 
@@ -160,13 +165,22 @@ def test_every_file_is_written(built) -> None:
     assert out.path == report / "report.json"
     assert json.loads(out.path.read_text()) == json.loads(json.dumps(out.data))
     pngs = sorted((report / "figures").glob("*.png"))
-    n_points = len(SCALES) if grid else 1
-    expected = 3 * n_points + (len(HEADLINE_METRICS) if grid else 0)  # fig1, fig2, fig2_actual
-    assert len(pngs) == expected
+    suffixes = [f"_p{i:03d}" for i in range(len(SCALES))] if grid else [""]
+    expected = {f"{stem}{s}.png" for stem in SECTION_FIGURES for s in suffixes}
+    if grid:
+        expected |= {f"trend_{m}.png" for m in HEADLINE_METRICS}
+    assert {p.name for p in pngs} == expected
     for png in pngs:
         data = png.read_bytes()
         assert data[:8] == PNG_MAGIC, png.name
         assert len(data) > MIN_PNG_BYTES, png.name
+        assert png.with_suffix(".csv").stat().st_size > 0, f"no data beside {png.name}"
+    assert not list((report / "figures").glob("*.pdf")), "vector formats only when asked"
+    tables = {p.name for p in (report / "tables").glob("*.tex")}
+    expected_tables = {f"{t}{s}.tex" for t in SECTION_TABLES for s in suffixes} | {"tables.tex"}
+    if grid:
+        expected_tables |= {f"grid_{m}.tex" for m in HEADLINE_METRICS}
+    assert tables == expected_tables
     assert not list(root.glob(".report-*")), "temporary folders left behind"
 
 
@@ -285,8 +299,9 @@ def test_report_of_a_real_quick_sweep(tmp_path: Path) -> None:
                         SweepRequest(out=tmp_path / "quick", seeds=(0,), jobs=2, record=False))
     out = build_report(outcome.root, "json")
     report = outcome.root / "report"
+    # one seed: no band over seeds
     assert {p.name for p in (report / "figures").glob("*.png")} == {
-        "fig1.png", "fig2.png", "fig2_actual.png"}
+        "fig1.png", "lambda_min_seed.png", "fig2.png", "fig2_actual.png"}
     assert all(p.stat().st_size > MIN_PNG_BYTES for p in (report / "figures").glob("*.png"))
     json.dumps(out.data, allow_nan=False)
     (section,) = out.data["sections"]

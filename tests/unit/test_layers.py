@@ -20,8 +20,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
                 "sensectl.planners", "sensectl.preplanning")),
     ("simulation", ("sensectl.simulate", "sensectl.runlog")),
     ("orchestration", ("sensectl.scenario", "sensectl.sweep", "sensectl.results",
-                       "sensectl.recording", "sensectl.report", "sensectl.forkserver",
-                       "sensectl.warmup")),
+                       "sensectl.recording", "sensectl.report", "sensectl.palette",
+                       "sensectl.forkserver", "sensectl.warmup")),
     ("cli", ("sensectl.cli", "sensectl.cli_options")),
 )
 RANK = {name: i for i, (name, _) in enumerate(LAYERS)}

@@ -148,6 +148,21 @@ def test_bootstrap_ci_of_identical_constant_groups_is_a_point() -> None:
     assert stats.bootstrap_median_diff_ci([2.0, 2.0, 2.0], [1.0, 1.0]) == (1.0, 1.0)
 
 
+def test_bootstrap_median_ci_covers_the_median_and_shares_the_seeded_scheme() -> None:
+    rng = np.random.default_rng(np.random.SeedSequence(4))
+    x = rng.normal(loc=5.0, size=80)
+    low, high = stats.bootstrap_median_ci(x)
+    assert low < float(np.median(x)) < high
+    assert low < 5.0 < high and high - low < 1.0
+    assert stats.bootstrap_median_ci(x) == (low, high)  # seeded
+    # the same resampling as the difference interval: against a constant b it is that interval
+    # shifted by the constant (b's resamples are all the constant, whatever they draw)
+    d_low, d_high = stats.bootstrap_median_diff_ci(x, [1.0, 1.0])
+    assert (d_low + 1.0, d_high + 1.0) == pytest.approx((low, high), abs=ATOL)
+    assert all(math.isnan(v) for v in stats.bootstrap_median_ci([3.0, np.nan]))
+    assert stats.bootstrap_median_ci([2.0, 2.0]) == (2.0, 2.0)
+
+
 # --- NEES ------------------------------------------------------------------------------------
 
 
