@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from sensectl import results
-from sensectl.report import figures, latex, render, stats
+from sensectl.report import ablation, figures, latex, paper_fit, render, stats
 from sensectl.report.blocks import Block
 from sensectl.runresult import SUMMARY_COLUMNS
 
@@ -296,7 +296,9 @@ def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame
             traces.append(figures.RunTrace(planner, chosen, _read(base / results.TIMESERIES),
                                            _read(base / results.PLAN),
                                            _read(optimum) if optimum.exists() else None))
-    markers = np.asarray(_get(scenario, "markers.positions") or [], float).reshape(-1, 2)
+    markers = paper_fit.markers_at(
+        np.asarray(_get(scenario, "markers.positions") or [], float).reshape(-1, 2),
+        {"markers.position_scale": _get(scenario, "markers.position_scale") or 1.0})
     degree = int(_get(scenario, "path.degree") or 3)
     refs = [_write_figure(
         work, f"fig1{suffix}",
@@ -510,17 +512,66 @@ def analyse(res: results.Results, work: Path, seed: int = 0,
         rows = table["point"] == s.point if grid else np.ones(len(table), bool)
         final.append(replace(
             s, comparisons=table.loc[rows, list(stats.STATS_COLUMNS)].reset_index(drop=True),
-            figures=_section_figures(res, s.point, runs_at[s.point], planners, scenario, seed,
-                                     work, options)))
+            figures=_section_figures(res, s.point, runs_at[s.point], planners,
+                                     _with_values(scenario, s.values), seed, work, options)))
     trends: tuple[render.FigureRef, ...] = ()
     if grid:
         trends = _trend_figures(summary[summary["status"] == "ok"], planners, params, work,
                                 options)
     name = str(scenario.get("name") or res.root.name)
+    ok_runs = summary[summary["status"] == "ok"]
+    fit, fit_figures, endpoints = _paper_fit(res, ok_runs, params, scenario, work, options)
     return render.ReportData(root=res.root, name=name, manifest=dict(res.manifest),
                              planners=planners, grid_params=params,
                              counts=_counts(summary, keys), not_ok=not_ok,
-                             sections=tuple(final), stats=table, trends=trends)
+                             sections=tuple(final), stats=table, trends=trends,
+                             ablation=ablation.ablation_table(ok_runs), paper_fit=fit,
+                             paper_fit_figures=fit_figures, endpoint_study=endpoints)
+
+
+def _paper_fit(
+    res: results.Results, ok: pd.DataFrame, params: tuple[str, ...],
+    scenario: Mapping[str, Any], work: Path, options: FigureOptions,
+) -> tuple[pd.DataFrame, tuple[render.FigureRef, ...], pd.DataFrame]:
+    """The paper-fit section's table, figure and endpoint study: for a grid over the paper's
+    unstated assumptions (:func:`sensectl.report.paper_fit.is_assumption_study`) of a Table I
+    set-up with CRE and OG runs (else empty)."""
+    empty: tuple[pd.DataFrame, tuple[render.FigureRef, ...], pd.DataFrame] = (
+        pd.DataFrame(), (), pd.DataFrame())
+    if "point" not in ok or not paper_fit.is_assumption_study(params):
+        return empty
+    if not is_table1_like(scenario):
+        return empty
+    if not {"cre", "og"} <= set(ok["planner"]):
+        return empty
+    base = np.asarray(_get(scenario, "markers.positions") or [], float).reshape(-1, 2)
+    fit = paper_fit.paper_fit_table(ok, params, base)
+    traces = []
+    for point in fit["point"].head(paper_fit.CLOSEST):
+        runs = ok[ok["point"] == point]
+        series = {}
+        for planner in paper_fit.PLANNERS:
+            sub = runs[runs["planner"] == planner].sort_values("seed", kind="stable")
+            label = stats.median_row(sub, "info_lambda_min") if len(sub) else None
+            if label is None:
+                continue
+            ts = _read(res.run_path(planner, int(sub.loc[label, "seed"]), str(point))
+                       / results.TIMESERIES, ("x", "y"))
+            if ts is not None:
+                series[planner] = ts
+        values = {p: _scalar(runs[p].iloc[0]) for p in params}
+        traces.append((str(point), values, series))
+    figure = _write_figure(
+        work, "paper_fit_paths",
+        lambda w: paper_fit.paths_figure(traces, base, w),
+        f"The {paper_fit.CLOSEST} grid points closest to the paper's Table I: CRE's and OG's "
+        "trajectories (the run of median λmin(P⁻¹)) and the paper's final positions (stars).",
+        options)
+    try:
+        endpoints = paper_fit.endpoint_study(scenario)
+    except Exception:  # noqa: BLE001 - an optional study must not cost the report
+        endpoints = pd.DataFrame()
+    return fit, (figure,), endpoints
 
 
 # ---------------------------------------------------------------------------------------------

@@ -46,6 +46,9 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("cov_lambda_max", "λmax(P(t_f)) [m², rad²], consistent"),
     ("actual_cov_lambda_max", "λmax(P(t_f)) [m², rad²], actual"),
 )
+#: The metrics that score the filter actually run; they differ from the consistent ones only
+#: for OG's V-blind filter, so a contrast without that arm omits them.
+ACTUAL = frozenset({"actual_info_lambda_min", "actual_cov_lambda_max"})
 COLUMNS = ("contrast", "a", "b", "metric", "n_pairs", "median_diff", "ci_low", "ci_high",
            "signedrank_p", "signedrank_p_holm")
 
@@ -109,6 +112,11 @@ def _select(frame: pd.DataFrame, arm: Arm) -> pd.DataFrame | None:
     return sub.set_index("seed")
 
 
+def _blind_filter(arm: Arm) -> bool:
+    """Whether the arm runs a filter that ignores V (OG's V-blind EKF)."""
+    return arm.planner == "og" and not arm.values.get(OG_VAWARE, DEFAULTS[OG_VAWARE])
+
+
 def _as_bool(value: Any) -> Any:
     if isinstance(value, str) and value.lower() in ("true", "false"):
         return value.lower() == "true"
@@ -138,8 +146,8 @@ def ablation_table(
     """The ablation table of the ok runs in ``frame`` (columns :data:`COLUMNS`).
 
     A contrast appears when the folder holds both arms (runs of each planner at the asked grid
-    values); its rows pair the seeds both arms have, one row per metric. Empty when no contrast
-    is possible.
+    values); its rows pair the seeds both arms have, one row per metric (the "actual" metrics
+    only when an arm runs OG's V-blind filter). Empty when no contrast is possible.
     """
     data = with_derived(frame)
     rows: list[dict[str, Any]] = []
@@ -148,8 +156,9 @@ def ablation_table(
         if a is None or b is None:
             continue
         seeds = a.index.intersection(b.index)
+        blind = _blind_filter(arm_a) or _blind_filter(arm_b)
         for metric, label in metrics:
-            if metric not in a or metric not in b:
+            if metric not in a or metric not in b or (metric in ACTUAL and not blind):
                 continue
             x = pd.to_numeric(a.loc[seeds, metric]).to_numpy(float)
             y = pd.to_numeric(b.loc[seeds, metric]).to_numpy(float)

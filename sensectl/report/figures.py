@@ -167,6 +167,15 @@ def _style() -> Iterator[None]:
         yield
 
 
+#: The report's style and figure factory, for figure builders outside this module.
+style = _style
+
+
+def new_figure(width: float, height: float) -> Figure:
+    """A figure of the report's look (see :func:`_new_figure`)."""
+    return _new_figure(width, height)
+
+
 def save_all(figure: Figure, paths: Sequence[Path]) -> None:
     """Write ``figure`` to each path (format from the suffix) with one layout for all of them.
 

@@ -13,7 +13,9 @@ distances to the paper's Table I (:data:`sensectl.report.stats.PAPER_TABLE1`):
   median final position and the paper's q(t_f), where the paper's paths end (near the markers,
   x ~ -2.5) rather than how informative they are.
 
-:func:`paths_figure` draws the closest points' runs beside the paper's final positions.
+:func:`paths_figure` draws the closest points' runs beside the paper's final positions;
+:func:`endpoint_study` asks, under the folder's base assumptions, how much information a path
+that ends where the paper's do gives up against the best path (the multi-start NLP).
 """
 
 from __future__ import annotations
@@ -24,9 +26,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from sensectl.palette import planner_color
+from sensectl.report import figures
 from sensectl.report.stats import PAPER_TABLE1
 
 FloatArray = NDArray[np.float64]
@@ -39,6 +42,19 @@ COLUMNS = (
 )
 #: How many of the closest points the report shows in full, with a figure.
 CLOSEST = 3
+#: Swept parameters that make a grid an assumption study (what the paper leaves unstated): the
+#: robot's geometry, the marker layout, the simulation's noise reading and step, the energy
+#: budget and its units, the planner's gains and mu. A grid over only the noise scales (Fig. 2)
+#: or over planner switches (the ablation) gets no paper-fit section.
+UNSTATED = ("robot.", "markers.position", "simulation.", "path.", "planner.gain_",
+            "planner.schatten_mu")
+
+
+def is_assumption_study(params: Sequence[str]) -> bool:
+    """Whether a grid over ``params`` sweeps at least one of the paper's unstated assumptions."""
+    return any(p.startswith(UNSTATED) for p in params)
+#: Starts of the endpoint study's NLPs (the offline optimum's: straight, seed path, random).
+ENDPOINT_STARTS = 6
 
 
 def markers_at(base: FloatArray, values: Mapping[str, Any]) -> FloatArray:
@@ -97,32 +113,97 @@ def paper_fit_table(
 def paths_figure(
     traces: Sequence[tuple[str, Mapping[str, Any], Mapping[str, pd.DataFrame]]],
     base_markers: FloatArray,
-    colors: Mapping[str, str],
-) -> Figure:
-    """One panel per point: each planner's trajectory (the run of median lambda_min) and the
-    paper's final positions (stars, the paper's Fig. 1 described: CRE ends near (-2.9, -4.7),
+    width: float,
+) -> figures.Plot:
+    """One panel per point: each planner's trajectory (its run of median lambda_min) and the
+    paper's final positions (stars: the paper's Fig. 1 described, CRE ends near (-2.9, -4.7),
     OG near (-2.5, -2.9), both close to the markers).
 
     ``traces``: (point label, its swept values, planner -> time series).
     """
-    fig = Figure(figsize=(4.0 * max(len(traces), 1), 4.0), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, max(len(traces), 1), squeeze=False)[0])
-    for ax, (label, values, series) in zip(axes, traces, strict=False):
-        markers = markers_at(base_markers, values)
-        for planner, ts in series.items():
-            color = colors.get(planner, "0.3")
-            ax.plot(ts["x"], ts["y"], color=color, lw=1.6, label=f"{planner} (ours)")
-            paper = PAPER_TABLE1.get(planner)
-            if paper is not None:
-                ax.plot(paper["x"], paper["y"], "*", color=color, ms=13, mec="black", mew=0.6,
-                        label=f"{planner}: the paper's q(t_f)")
-        ax.plot(markers[:, 0], markers[:, 1], "^", color="0.2", ms=7, ls="none", label="markers")
-        ax.plot(-10.0, 0.0, "o", color="black", ms=4)
-        ax.set_aspect("equal", adjustable="datalim")
-        where = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in values.items())
-        ax.set_title(f"{label}: {where}", fontsize=8)
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.grid(True, lw=0.3)
-        ax.legend(fontsize=6, loc="best")
-    return fig
+    rows = []
+    with figures.style():
+        n = max(len(traces), 1)
+        cols = n if width >= figures.NARROW else 1
+        fig = figures.new_figure(width, (2.6 + 0.15 * len(traces[0][1]) if traces else 2.6)
+                                 * math.ceil(n / cols) + 0.4)
+        axes = np.atleast_1d(fig.subplots(math.ceil(n / cols), cols, squeeze=False).ravel())
+        for ax, (label, values, series) in zip(axes, traces, strict=False):
+            markers = markers_at(base_markers, values)
+            for planner, ts in series.items():
+                color = planner_color(planner)
+                ax.plot(ts["x"], ts["y"], color=color, lw=1.2, label=f"{planner}")
+                rows.append(pd.DataFrame({"point": label, "planner": planner,
+                                          "x": ts["x"].to_numpy(float),
+                                          "y": ts["y"].to_numpy(float)}))
+                paper = PAPER_TABLE1.get(planner)
+                if paper is not None:
+                    ax.plot(paper["x"], paper["y"], "*", color=color, ms=9, mec="black",
+                            mew=0.5, label=f"{planner}: paper's q(t_f)")
+            ax.plot(markers[:, 0], markers[:, 1], "^", color="0.3", ms=5, ls="none",
+                    label="markers")
+            ax.set_aspect("equal", adjustable="datalim")
+            where = "\n".join(f"{k.split('.')[-1]} = {v}" for k, v in values.items())
+            ax.set_title(f"{label}\n{where}", fontsize="small")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+            ax.grid(True)
+        for ax in axes[len(traces):]:
+            ax.set_visible(False)
+        if traces:
+            legend: dict[str, Any] = {}
+            for ax in axes[:len(traces)]:
+                for handle, name in zip(*ax.get_legend_handles_labels(), strict=True):
+                    legend.setdefault(name, handle)
+            labels = sorted(legend, key=lambda name: (name == "markers", name))
+            handles = [legend[name] for name in labels]
+            fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 5))
+    data = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(
+        columns=["point", "planner", "x", "y"])
+    return figures.Plot(fig, data)
+
+
+def endpoint_study(scenario: Mapping[str, Any], starts: int = ENDPOINT_STARTS) -> pd.DataFrame:
+    """Under the folder's base assumptions (its scenario without the grid): for CRE and OG the
+    best J at t0 (the offline optimum from ``starts`` starts) and the best J of a path that ends
+    where the paper's CRE or OG path ends (:func:`sensectl.preplanning.optimum.endpoint_optimum`),
+    with their ratio. One row per (planner, paper endpoint)."""
+    from sensectl.core import ekf
+    from sensectl.initial_paths import straight_path
+    from sensectl.planners import PlanningProblem, make_planner
+    from sensectl.preplanning.nlp import PreplanningNLP, solve
+    from sensectl.preplanning.optimum import endpoint_optimum
+    from sensectl.preplanning.optimum import starts as optimum_starts
+    from sensectl.scenario import parse_scenario
+    from sensectl.simulate import PURPOSE_OPTIMUM, streams
+
+    base = dict(scenario)
+    base["sweep"] = {}
+    config = parse_scenario(base, source="manifest").to_config()
+    problem = PlanningProblem.from_config(config)
+    q_hat = np.asarray(config.initial.estimate, dtype=float)
+    info = ekf.information(np.diag(np.asarray(config.initial.covariance, dtype=float)))
+    straight = straight_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M)
+    from sensectl.initial_paths import random_path
+
+    seed_path = random_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M,
+                            streams(config.seed, 0)[0])
+    rng = np.random.default_rng(np.random.SeedSequence(entropy=config.seed,
+                                                       spawn_key=(0, PURPOSE_OPTIMUM)))
+    paths = optimum_starts(config, problem, straight, seed_path, rng, starts)
+    rows = []
+    for planner in PLANNERS:
+        plan = make_planner(planner)
+        nlp = PreplanningNLP(problem, plan, q_hat, info, config.planner.nlp_regularity_samples,
+                             problem.keep_out)
+        free = [r.value for r in (solve(nlp, p, config.planner.nlp_max_iterations,
+                                        config.planner.nlp_tolerance) for p in paths)
+                if r.success]
+        best = max(free) if free else math.nan
+        for target_of, paper in PAPER_TABLE1.items():
+            target = np.array([paper["x"], paper["y"]])
+            value, _ = endpoint_optimum(problem, plan, q_hat, info, target, paths)
+            rows.append({"planner": planner, "ends_at": f"the paper's {target_of} q(t_f)",
+                         "target_x": target[0], "target_y": target[1], "best_J": best,
+                         "best_J_ending_there": value, "ratio": value / best})
+    return pd.DataFrame(rows)

@@ -88,6 +88,10 @@ class ReportData:
     sections: tuple[Section, ...]
     stats: pd.DataFrame
     trends: tuple[FigureRef, ...] = field(default=())
+    ablation: pd.DataFrame = field(default_factory=pd.DataFrame)
+    paper_fit: pd.DataFrame = field(default_factory=pd.DataFrame)
+    paper_fit_figures: tuple[FigureRef, ...] = field(default=())
+    endpoint_study: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
     def has_grid(self) -> bool:
@@ -508,6 +512,77 @@ def _section_blocks(section: Section, level: int) -> list[Block]:
     return blocks
 
 
+def _ablation_blocks(table: pd.DataFrame) -> list[Block]:
+    rows = tuple(
+        (str(r["contrast"]), f"{r['a']} − {r['b']}", str(r["metric"]), num(r["n_pairs"]),
+         num(r["median_diff"]),
+         "–" if _missing(r["ci_low"]) else f"[{num(r['ci_low'])}, {num(r['ci_high'])}]",
+         num(r["signedrank_p"]), num(r["signedrank_p_holm"]))
+        for r in table.to_dict("records"))
+    return [
+        Heading("Ablation", 2),
+        Paragraph(
+            "Which effect carries CRE's advantage: each contrast pairs two arms' runs by seed "
+            "(the same initial path and noise) and gives the median of the paired differences "
+            "A − B, its percentile bootstrap interval (pairs resampled) and the two-sided "
+            "Wilcoxon signed-rank p, Holm-adjusted over this table. CRE − CG: process noise in "
+            "the objective; CG − OG (V-aware filter): information about the final state rather "
+            "than the state at the planning time; OG − OG (V-aware): OG's V-blind filter; "
+            "replan on − off: online re-planning. \"Actual\" scores the error of the filter "
+            "actually used."),
+        Table(("contrast", "A − B", "metric", "pairs", "median A − B", "95 % CI", "p",
+               "Holm p"), rows, "paired by seed over the ok runs", name="ablation"),
+    ]
+
+
+def _paper_fit_blocks(data: ReportData) -> list[Block]:
+    fit = data.paper_fit
+    params = [c for c in fit.columns if "." in str(c)]
+    header = ("point", *(p.split(".")[-1] for p in params), "λmin CRE", "λmax CRE", "λmin OG",
+              "λmax OG", "CRE/OG λmin", "CRE to marker [m]", "OG to marker [m]",
+              "log-distance", "end distance [m]")
+    rows = tuple(
+        (str(r["point"]), *(str(r[p]) for p in params), num(r["cre_lambda_min"]),
+         num(r["cre_lambda_max"]), num(r["og_lambda_min"]), num(r["og_lambda_max"]),
+         num(r["ratio"]), num(r["cre_marker_distance"]), num(r["og_marker_distance"]),
+         num(r["lambda_log_rms"]), num(r["endpoint_rms"]))
+        for r in fit.to_dict("records"))
+    paper = ("paper", *("–" for _ in params), num(PAPER_TABLE1["cre"]["info_lambda_min"]),
+             num(PAPER_TABLE1["cre"]["info_lambda_max"]),
+             num(PAPER_TABLE1["og"]["info_lambda_min"]),
+             num(PAPER_TABLE1["og"]["info_lambda_max"]),
+             num(PAPER_TABLE1["cre"]["info_lambda_min"] / PAPER_TABLE1["og"]["info_lambda_min"]),
+             "–", "–", "0", "0")
+    blocks: list[Block] = [
+        Heading("Paper fit: which assumptions reproduce Table I", 2),
+        Paragraph(
+            "Per grid point, the medians over the ok runs of λmin and λmax of P⁻¹(t_f) "
+            "(consistent) for CRE and OG, their ratio, the median final distance of each "
+            "planner to the nearest marker, and two distances to the paper's Table I: the "
+            "log-distance, the root mean square of ln(ours / paper) over the four eigenvalues "
+            "(0: a perfect match; ln 2 = 0.69: a factor of two on average), which ranks the "
+            "points, and the end distance, the root mean square over the two planners of the "
+            "distance between our median final position and the paper's q(t_f). Closest "
+            "first; the paper's row last."),
+        Table(header, (*rows, paper), "sorted by the log-distance", name="paper_fit"),
+    ]
+    blocks.extend(Image(f.path, f.caption, f.files) for f in data.paper_fit_figures)
+    study = data.endpoint_study
+    if not study.empty:
+        blocks.append(Heading("Paths that end where the paper's do", 3))
+        blocks.append(Paragraph(
+            "Under the folder's base assumptions (its scenario without the grid): the best J "
+            "at t0 over the pre-planning NLP's local optima, and the best J of a path that ends "
+            "at the paper's final position (the same NLP with the path's end fixed), from the "
+            "same starts."))
+        blocks.append(Table(
+            ("planner", "path ends at", "best J", "best J ending there", "ratio"),
+            tuple((str(r["planner"]), str(r["ends_at"]), num(r["best_J"]),
+                   num(r["best_J_ending_there"]), num(r["ratio"]))
+                  for r in study.to_dict("records")), name="endpoints"))
+    return blocks
+
+
 def document(data: ReportData) -> list[Block]:
     """The report's blocks, in reading order."""
     blocks: list[Block] = [Heading(f"sensectl report: {data.name}", 1)]
@@ -534,6 +609,10 @@ def document(data: ReportData) -> list[Block]:
             blocks.append(Heading(METRIC_LABELS[metric], 3))
             blocks.append(_grid_overview(data, metric))
         blocks.extend(Image(f.path, f.caption, f.files) for f in data.trends)
+    if not data.ablation.empty:
+        blocks.extend(_ablation_blocks(data.ablation))
+    if not data.paper_fit.empty:
+        blocks.extend(_paper_fit_blocks(data))
     for section in data.sections:
         blocks.extend(_section_blocks(section, 2))
     manifest = {k: v for k, v in data.manifest.items() if k != "scenario"}
@@ -723,6 +802,9 @@ def to_json(data: ReportData, paths: Mapping[str, Any] | None = None) -> dict[st
         "counts": data.counts,
         "not_ok": data.not_ok,
         "sections": [_section_json(s) for s in data.sections],
+        "ablation": data.ablation,
+        "paper_fit": data.paper_fit,
+        "endpoint_study": data.endpoint_study,
         "trend_figures": [f.path for f in data.trends],
         "trend_figure_files": {f.path: list(f.files) for f in data.trends},
         "conventions": {

@@ -19,7 +19,7 @@ import pytest
 
 from sensectl import results
 from sensectl.report import ReportError, build_report
-from sensectl.report.stats import HEADLINE_METRICS, STATS_COLUMNS, holm
+from sensectl.report.stats import HEADLINE_METRICS, PAPER_TABLE1, STATS_COLUMNS, holm
 from sensectl.runresult import SUMMARY_COLUMNS, plan_columns, timeseries_columns
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -112,10 +112,11 @@ def plan(planner: str) -> pd.DataFrame:
 
 
 def write_results(root: Path, grid: bool, planners: tuple[str, ...] = PLANNERS,
-                  scales: tuple[float, ...] = SCALES) -> Path:
-    """A results folder per the contract; with ``grid``, actuation.scale over ``scales``."""
+                  scales: tuple[float, ...] = SCALES, param: str = "actuation.scale") -> Path:
+    """A results folder per the contract; with ``grid``, ``param`` over ``scales`` (the
+    synthetic runs follow the value as OG's growth factor whatever the parameter)."""
     rng = np.random.default_rng(np.random.SeedSequence(7))
-    sweep = {"actuation.scale": list(scales)} if grid else None
+    sweep = {param: list(scales)} if grid else None
     points = [(f"p{i:03d}", s) for i, s in enumerate(scales)] if grid else [(None, 1.0)]
     rows = []
     for point, scale in points:
@@ -123,7 +124,7 @@ def write_results(root: Path, grid: bool, planners: tuple[str, ...] = PLANNERS,
             for seed in SEEDS:
                 row = summary_row(planner, seed, scale, rng)
                 if point is not None:
-                    row.update({"point": point, "actuation.scale": scale})
+                    row.update({"point": point, param: scale})
                 run = results.run_dir(root, planner, seed, point)
                 results.atomic_write_parquet(run / results.TIMESERIES, timeseries(seed, planner))
                 results.atomic_write_parquet(run / results.PLAN, plan(planner))
@@ -334,3 +335,54 @@ def test_plan_splines_are_clamped_b_splines_of_the_plan_rows() -> None:
     pts = spline_curve(line, DEGREE, samples=7)
     s = np.linspace(0.0, 1.0, 7)
     np.testing.assert_allclose(pts, np.column_stack([-10.0 + 6.0 * s, 2.0 * s]), atol=SPLINE_ATOL)
+
+
+def test_only_a_grid_over_unstated_assumptions_gets_the_paper_fit(built) -> None:
+    """Fig. 2's grid over the noise scale is not an assumption study."""
+    _, root, out = built
+    assert "## Paper fit" not in (root / "report" / "report.md").read_text()
+    assert not out.data["paper_fit"] and not out.data["endpoint_study"]
+
+
+def test_grid_over_an_unstated_assumption_gets_the_paper_fit_section(tmp_path: Path) -> None:
+    root = write_results(tmp_path / "fit", grid=True, scales=(0.05, 0.1, 0.2),
+                         param="robot.wheel_radius", planners=("cre", "og"))
+    out = build_report(root, "json")
+    md = (root / "report" / "report.md").read_text()
+    assert (root / "report" / "figures" / "paper_fit_paths.png").stat().st_size > MIN_PNG_BYTES
+    for table in ("paper_fit", "endpoints"):
+        assert (root / "report" / "tables" / f"{table}.tex").stat().st_size > 0
+    fit = out.data["paper_fit"]
+    assert {r["point"] for r in fit} == {"p000", "p001", "p002"}
+    distances = [r["lambda_log_rms"] for r in fit]
+    assert distances == sorted(distances), "closest to the paper first"
+    # every synthetic run ends at (-2.5, -3.0)
+    ends = [math.hypot(PAPER_TABLE1[p]["x"] + 2.5, PAPER_TABLE1[p]["y"] + 3.0)
+            for p in ("cre", "og")]
+    rms = math.sqrt((ends[0] ** 2 + ends[1] ** 2) / 2.0)
+    assert all(r["endpoint_rms"] == pytest.approx(rms, rel=CSV_RTOL) for r in fit)
+    assert "## Paper fit" in md and "| paper |" in md
+    study = out.data["endpoint_study"]
+    assert {(r["planner"], r["ends_at"]) for r in study} == {
+        (a, f"the paper's {b} q(t_f)") for a in ("cre", "og") for b in ("cre", "og")}
+    assert all(r["best_J_ending_there"] > 0 and r["best_J"] > 0 for r in study)
+    assert all(r["ratio"] == r["best_J_ending_there"] / r["best_J"] for r in study)
+
+
+def test_a_folder_with_cre_and_cg_gets_the_ablation_section(tmp_path: Path) -> None:
+    root = write_results(tmp_path / "abl", grid=False, planners=("cre", "cg", "og"))
+    out = build_report(root, "json")
+    table = out.data["ablation"]
+    assert {r["contrast"] for r in table} == {"process noise in the objective"}
+    assert {r["metric"] for r in table} == {"λmin(P⁻¹(t_f)), consistent",
+                                            "λmax(P(t_f)) [m², rad²], consistent"}
+    assert all(r["n_pairs"] == len(SEEDS) for r in table)
+    md = (root / "report" / "report.md").read_text()
+    assert "## Ablation" in md and "| CRE − CG |" in md
+    assert (root / "report" / "tables" / "ablation.tex").stat().st_size > 0
+    assert not built_without_cg_has_ablation(tmp_path)
+
+
+def built_without_cg_has_ablation(tmp_path: Path) -> bool:
+    out = build_report(write_results(tmp_path / "no_cg", grid=False), "json")
+    return bool(out.data["ablation"])

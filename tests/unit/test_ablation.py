@@ -42,7 +42,13 @@ def _frame(with_grid: bool = True) -> pd.DataFrame:
 def test_every_contrast_of_a_full_ablation_is_reported() -> None:
     table = ablation_table(_frame())
     assert set(table["contrast"]) == {c[0] for c in CONTRASTS}
-    assert len(table) == len(CONTRASTS) * 4  # four metrics each
+    # four metrics for a contrast with OG's V-blind filter (its actual error differs from the
+    # consistent one), two for the others
+    blind = sum(1 for _, a, b in CONTRASTS if "V-blind" in a.label + b.label)
+    assert blind == 2
+    assert len(table) == blind * 4 + (len(CONTRASTS) - blind) * 2
+    actual = table[table["metric"].str.contains("actual")]
+    assert (actual["a"] + actual["b"]).str.contains("V-blind").all()
     assert (table["n_pairs"] == SEEDS).all()
 
 
