@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.config import PLANNER_NAMES, RunConfig
-from sensectl.core import ekf, kernels, loop_step
+from sensectl.core import bspline, ekf, kernels, loop_step, sensors
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
 from sensectl.initial_paths import random_path, straight_path
@@ -143,6 +143,8 @@ class LoopState(NamedTuple):
     z: FloatArray  # (m,) the last measurements
     coherency: FloatArray  # (3,) q_gamma(s_t) - q_hat, heading wrapped
     min_speed: float  # min |gamma'(s)| so far
+    last_move: float = 0.0  # [m] the largest control-point move of the last planner update
+    last_regularity: float = 0.0  # U (eqs. 15-16) before the last planner update
 
 
 class Advance(NamedTuple):
@@ -226,8 +228,7 @@ def _replan(loop: Loop, state: LoopState, log: RunLog) -> Advance:
     except np.linalg.LinAlgError:  # the predicted information is not finite
         log.updates += 1
         return Advance(state, f"the planner's predicted information is not finite at "
-                              f"t = {state.t:.3f} s (the plan passes through a marker whose "
-                              "range or bearing is singular there?)")
+                              f"t = {state.t:.3f} s ({_singularity(problem, state)})")
     log.planner_seconds += time.perf_counter() - tic
     log.updates += 1
     if not loop_step.finite(step.ctrl):
@@ -239,7 +240,47 @@ def _replan(loop: Loop, state: LoopState, log: RunLog) -> Advance:
         problem.energy_budget - state.energy_spent,
         None if objective is None else objective.matrix,
     )  # fmt: skip
-    return Advance(state._replace(ctrl=step.ctrl, coherency=step.coherency_error))
+    move = float(np.max(np.hypot(*(step.ctrl - state.ctrl).T)))
+    return Advance(state._replace(ctrl=step.ctrl, coherency=step.coherency_error,
+                                  last_move=move, last_regularity=step.regularity))
+
+
+#: Points of the remaining path [s_t, 1] where :func:`_singularity` looks for the cause.
+DIAGNOSIS_SAMPLES = 400
+#: [m] A planner update that moved a control point farther than this jumped (ordinary updates
+#: move them by at most a few centimetres).
+JUMP = 1.0
+
+
+def _singularity(problem: PlanningProblem, state: LoopState) -> str:
+    """The likely cause of a non-finite prediction along the remaining plan, in words: a
+    marker whose model is singular there within ``keep_out`` of the path, else the path's
+    speed |gamma'(s)| falling below delta_min (eqs. 15-16: the flat outputs' heading and the
+    wheel speeds are undefined where gamma' = 0), else a jump of the last update (an explicit
+    step of the regularity task, -K_2 U, overshoots when U is large), else unknown."""
+    s = np.linspace(state.s, 1.0, DIAGNOSIS_SAMPLES)
+    points = bspline.evaluate(state.ctrl, problem.knots, problem.degree, s)
+    markers = problem.markers
+    singular = np.array([sensors.singular_at_marker(c) for c in problem.information.models])
+    if singular.any():
+        gaps = np.hypot(points[:, None, 0] - markers[None, singular, 0],
+                        points[:, None, 1] - markers[None, singular, 1])
+        i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+        if gaps[i, j] < max(problem.keep_out, problem.law.delta_min):
+            marker = int(np.flatnonzero(singular)[j])
+            return (f"the plan passes {gaps[i, j]:.3f} m from marker {marker + 1}, whose "
+                    f"measurement is singular there, near s = {s[i]:.3f}")
+    speed = np.hypot(*bspline.evaluate(state.ctrl, problem.knots, problem.degree, s, 1).T)
+    slowest = int(np.argmin(speed))
+    if speed[slowest] < problem.law.delta_min:
+        return (f"the plan's speed |gamma'(s)| falls to {speed[slowest]:.3g} near "
+                f"s = {s[slowest]:.3f}, "
+                f"below delta_min = {problem.law.delta_min:g}, where the heading is undefined")
+    if state.last_move > JUMP:
+        return (f"the last planner update moved a control point by {state.last_move:.3g} m; "
+                f"the regularity potential was U = {state.last_regularity:.3g} (eqs. 15-16): "
+                "the path's speed neared delta_min and one explicit step of -K_2 U overshot")
+    return "no marker within reach and |gamma'(s)| >= delta_min along the remaining plan"
 
 
 def _record(log: RunLog, state: LoopState) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 
 from sensectl import simulate
 from sensectl.config import PLANNER_NAMES, RunConfig
+from sensectl.core.ekf import Belief
 from sensectl.runresult import SUMMARY_COLUMNS, TIMING_COLUMNS, plan_columns, timeseries_columns
 from sensectl.scenario import load_scenario
 
@@ -208,3 +210,34 @@ def test_a_singular_matrix_is_diverged(quick: RunConfig, monkeypatch: pytest.Mon
     r = simulate.run(quick, "cre", 0)
     assert r.summary["status"] == "diverged"
     assert r.summary["reason"].startswith("LinAlgError at t = 0.000 s (Singular matrix)")
+
+
+def _state(ctrl: np.ndarray, **fields: float) -> simulate.LoopState:
+    eye = np.eye(3)
+    return simulate.LoopState(
+        t=1.0, s=0.0, k=100, q=np.zeros(3), belief=Belief(np.zeros(3), eye), P_cons=eye,
+        P_act=eye, ctrl=ctrl, energy_spent=0.0, u=np.zeros(2), z=np.zeros(2),
+        coherency=np.zeros(3), min_speed=1.0, **fields)
+
+
+def test_a_non_finite_prediction_names_its_likely_cause(quick: RunConfig) -> None:
+    """The reason of a diverged run says which singularity the plan met: a marker whose
+    bearing is singular on the path, a vanishing path speed, or a jump of the last update."""
+    bearing = dataclasses.replace(
+        quick, sensing=dataclasses.replace(quick.sensing, models=("bearing", "bearing")))
+    problem = simulate.Loop.of(bearing, "cre").problem
+    marker = problem.markers[0]
+    n = problem.n_ctrl
+    through = np.column_stack([np.linspace(marker[0] - 5.0, marker[0] + 5.0, n),
+                               np.full(n, marker[1])])
+    reason = simulate._singularity(problem, _state(through))
+    assert re.match(r"the plan passes 0\.0\d\d m from marker 1, whose", reason), reason
+    # away from the markers, every control point at one place: gamma'(s) = 0 everywhere
+    still = np.repeat(through[:1] + [0.0, 30.0], n, axis=0)
+    reason = simulate._singularity(problem, _state(still))
+    assert reason.startswith("the plan's speed |gamma'(s)| falls to 0")
+    reason = simulate._singularity(problem, _state(through + [0.0, 30.0], last_move=22.0,
+                                                   last_regularity=900.0))
+    assert "moved a control point by 22 m" in reason and "U = 900" in reason
+    assert simulate._singularity(problem, _state(through + [0.0, 30.0])).startswith(
+        "no marker within reach")
