@@ -78,6 +78,9 @@ class PlannerConfig:
     gain_energy: float = 25.0  # K3 (lambda_3) [1/s]
     gain_information: float = 50.0  # K4 [m^2/s]: speed of ascent along grad log ||P^-1||_mu
     step_cap: float = 0.05  # [m] max control-point displacement of the information task per update
+    # [m/s] the regularity task's rate is saturated so that, alone, it moves the control points
+    # at most this fast: -min(K2 U, c |grad U|) (U grows without bound near delta_min)
+    regularity_speed_cap: float = 5.0
     delta_min: float = 0.5  # regularity: |gamma'(s)| may never reach this [m]
     delta_max: float = 2.0  # regularity: the potential vanishes above this [m]
     # pre-planning from q_hat(t0) before the robot moves: "nlp" (SLSQP on the planner's own

@@ -493,6 +493,11 @@ class PlannerSection(BaseModel):
         default=_DEFAULTS.planner.step_cap,
         description="Largest control-point displacement of the information task per update "
                     "[m] (> 0).")
+    regularity_speed_cap: PositiveReal = Field(
+        default=_DEFAULTS.planner.regularity_speed_cap,
+        description="Saturation of the regularity task's rate [m/s] (> 0): it asks for "
+                    "-min(K2 U, c |grad U|), so that alone it moves the control points at most "
+                    "c m/s (U grows without bound as |gamma'| nears delta_min).")
     delta_min: NonNegativeReal = Field(
         default=_DEFAULTS.planner.delta_min,
         description="Regularity: |gamma'(s)| may never reach this [m] (>= 0).")

@@ -241,3 +241,19 @@ def test_a_non_finite_prediction_names_its_likely_cause(quick: RunConfig) -> Non
     assert "moved a control point by 22 m" in reason and "U = 900" in reason
     assert simulate._singularity(problem, _state(through + [0.0, 30.0])).startswith(
         "no marker within reach")
+
+
+def test_the_papers_wheel_radius_runs_to_the_end() -> None:
+    """r = 1 m makes the heading noise ~7 rad^2/s: the estimate jumps, coherency bends the plan
+    and |gamma'| nears delta_min, where an unsaturated regularity step -K2 U (U ~ 4e3) once
+    moved a control point by 6 km. With the saturated rate the run ends ok on budget."""
+    table1 = load_scenario(ROOT / "scenarios" / "table1.toml").to_config()
+    config = dataclasses.replace(
+        table1,
+        robot=dataclasses.replace(table1.robot, wheel_radius=1.0),
+        path=dataclasses.replace(table1.path, energy_weight=(1.0, 1.0)),  # M = r^2 I
+        planner=dataclasses.replace(table1.planner, horizon_steps=800, optimum_starts=0),
+    )
+    r = simulate.run(config, "cre", 0)
+    assert r.summary["status"] == "ok", r.summary["reason"]
+    assert abs(r.summary["energy"] - config.path.energy) / config.path.energy < 1e-2

@@ -426,7 +426,8 @@ def reference_law_step(
     o3 = E - (problem.energy_budget - energy_spent)
     stack: list[tuple[Array, Array]] = [(J1, -cfg.gain_coherency * o1)]
     if U > 0.0:
-        stack.append((J2[None, :], np.array([-cfg.gain_regularity * U])))
+        rate = min(cfg.gain_regularity * U, cfg.regularity_speed_cap * float(np.linalg.norm(J2)))
+        stack.append((J2[None, :], np.array([-rate])))
     stack.append((J3[None, :], np.array([-cfg.gain_energy * o3])))
     u, N, kept = tasks.prioritized_velocity(stack, None, 2 * problem.n_ctrl)
     if U <= 0.0:
@@ -487,3 +488,25 @@ def test_law_step_equals_reference_composition(
         assert_rel(got.objective.matrix, ref.objective.matrix, ATOL_LAW)
     assert got.ctrl.shape == ctrl.shape and got.ctrl.flags["C_CONTIGUOUS"]
     assert all(isinstance(k, bool) for k in got.kept)
+
+
+def test_the_regularity_rate_saturates(problem: PlanningProblem) -> None:
+    """xdot_2 = -min(K2 U, c |grad U|): with c small the regularity request is capped (the
+    kernel still equals the reference composition), with c large it is K2 U as in the paper."""
+    ctrl = short_path(problem, 5)
+    s_t = 0.2
+    q_hat = tasks.coherency(ctrl, problem.knots, problem.degree, s_t)[0]
+    info = information_matrix(5)
+    steps = {}
+    for cap in (1e-3, 1e6):
+        config = RunConfig(planner=replace(RunConfig().planner, regularity_speed_cap=cap))
+        prob = PlanningProblem.from_config(config)
+        got = law_step(prob, make_planner("random"), ctrl, s_t, q_hat, info, 1.0)
+        ref = reference_law_step(prob, "random", ctrl, s_t, q_hat, info, 1.0)
+        assert ref.kept[1], "the regularity task must be in the stack"
+        np.testing.assert_allclose(got.ctrl, ref.ctrl, rtol=0.0, atol=ATOL_LAW)
+        steps[cap] = got.ctrl - ctrl
+    U, dU = tasks.regularity(ctrl, problem.knots, problem.degree, s_t, problem.cfg.delta_min,
+                             problem.cfg.delta_max, problem.nodes_per_span)
+    assert problem.cfg.gain_regularity * U > 1e-3 * float(np.linalg.norm(dU)), "cap inactive"
+    assert not np.allclose(steps[1e-3], steps[1e6], rtol=0.0, atol=1e-6)

@@ -35,7 +35,8 @@ def law(
     """Advance the control points by one planner period under the prioritised law.
 
     Tasks, highest first, each with xdot_i = -K_i o_i: coherency o_1 = q_gamma - q_hat (heading
-    wrapped, eqs. 13-14), regularity U while U > 0 (eqs. 15-18), energy
+    wrapped, eqs. 13-14), regularity U while U > 0 (eqs. 15-18; the rate saturated,
+    xdot_2 = -min(K_2 U, c |grad U|) with c = ``regularity_speed_cap``), energy
     o_3 = E(x_c, s_t, 1) - energy_left (Sec. IV-C); then, if ``use_information``, the ascent
     period K_4 N_3 grad J / J of log J in their null space (Sec. IV-D), capped in norm at
     ``step_cap`` times the fraction of the budget left (near the end of the path a fixed-size
@@ -92,9 +93,14 @@ def law(
     rows[1] = 3
     r = 3
     if active:
+        grad_norm2 = 0.0
         for b in range(n):
             J_all[r, b] = dU[b]
-        xdot[r] = -gain_regularity * U
+            grad_norm2 += dU[b] * dU[b]
+        # saturated: -min(K2 U, c |grad U|), so that the task alone moves the control points at
+        # most c [m/s]; U grows without bound as |gamma'| nears delta_min, and one explicit
+        # step of -K2 U would then overshoot by metres
+        xdot[r] = -min(gain_regularity * U, settings.regularity_speed_cap * math.sqrt(grad_norm2))
         r += 1
         rows[2] = r
     for b in range(n):

@@ -54,7 +54,8 @@ class LawSettings(NamedTuple):
     delta_max [m] (eqs. 15-16); gl_x, gl_w, the Gauss-Legendre rule of one knot span; the gains
     K1, K2, K3 [1/s] and K4 [m^2/s]; the update period [s]; step_cap [m], the largest move of
     the information task per update with the whole budget left (it shrinks in proportion to the
-    budget left); energy_budget, E_bar.
+    budget left); regularity_speed_cap [m/s], the saturation of the regularity task's rate
+    (see :func:`sensectl.core.kernels.law`); energy_budget, E_bar.
     """
 
     T_inv: FloatArray
@@ -69,6 +70,7 @@ class LawSettings(NamedTuple):
     period: float
     gain_information: float
     step_cap: float
+    regularity_speed_cap: float
     energy_budget: float
 
 
