@@ -45,7 +45,7 @@ from sensectl.config import PLANNER_NAMES, RunConfig
 from sensectl.core import bspline, ekf, kernels, loop_step, sensors
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
-from sensectl.initial_paths import random_path, straight_path
+from sensectl.initial_paths import InfeasibleBudget, random_path, straight_path
 from sensectl.planners import Planner, PlanningProblem, law_step, make_planner
 from sensectl.preplanning import Preplan, preplan
 from sensectl.preplanning.optimum import Optimum, offline_optimum, starts
@@ -306,11 +306,20 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     q_hat0 = np.asarray(config.initial.estimate, dtype=float)
     P0 = np.diag(np.asarray(config.initial.covariance, dtype=float))
     # Every planner draws the seed's random path, so the streams stay aligned across planners.
-    ctrl_random = random_path(
-        q_hat0, config.path, problem.knots, problem.T_inv, problem.M, rng_path
-    )
+    # A path the budget cannot pay for ends the run only where it is used.
+    uses_random = planner == "random" or config.path.initial == "random"
+    ctrl_random: FloatArray | None
+    try:
+        ctrl_random = random_path(
+            q_hat0, config.path, problem.knots, problem.T_inv, problem.M, rng_path
+        )
+    except InfeasibleBudget:
+        if uses_random:
+            raise
+        ctrl_random = None
     straight = straight_path(q_hat0, config.path, problem.knots, problem.T_inv, problem.M)
-    if planner == "random" or config.path.initial == "random":
+    if uses_random:
+        assert ctrl_random is not None
         initial_ctrl = ctrl_random
     else:
         initial_ctrl = straight
@@ -423,8 +432,8 @@ def _preplan(
 
 
 def _optimum(
-    loop: Loop, config: RunConfig, seed: int, straight: FloatArray, ctrl_random: FloatArray,
-    state0: LoopState, preplanned: FloatArray,
+    loop: Loop, config: RunConfig, seed: int, straight: FloatArray,
+    ctrl_random: FloatArray | None, state0: LoopState, preplanned: FloatArray,
 ) -> tuple[float, Optimum | None]:
     """J at t0 of the path the robot starts on, and the offline optimum when it is asked for
     (both for planners with an information measure only)."""

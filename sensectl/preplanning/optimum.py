@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from sensectl.config import RunConfig
 from sensectl.core import bspline
-from sensectl.initial_paths import random_path
+from sensectl.initial_paths import InfeasibleBudget, random_path
 from sensectl.planners import Planner, PlanningProblem
 from sensectl.preplanning.nlp import PreplanningNLP, solve
 
@@ -30,8 +30,6 @@ FloatArray = NDArray[np.float64]
 SAME_PATH_DISTANCE = 0.01
 #: Points of s in [0, 1] at which two paths are compared.
 PATH_SAMPLES = 200
-#: What each start is, by its index.
-START_KINDS = ("straight", "seed random path", "random path")
 #: An endpoint-constrained path ends within this distance [m] of its target.
 END_TOLERANCE = 1e-6
 
@@ -46,20 +44,35 @@ class Optimum:
     table: dict[str, FloatArray]  # optimum.parquet: one row per start
 
 
+#: Random draws per start the offline optimum may make before it gives up on infeasible ones.
+DRAWS_PER_START = 4
+
 def starts(
     config: RunConfig,
     problem: PlanningProblem,
     straight: FloatArray,
-    seed_random_path: FloatArray,
+    seed_random_path: FloatArray | None,
     rng: np.random.Generator,
     count: int,
 ) -> list[FloatArray]:
     """The ``count`` starts: the straight guess, the seed's random path, then random paths
-    drawn from ``rng`` (the seed's purpose-3 stream)."""
+    drawn from ``rng`` (the seed's purpose-3 stream).
+
+    A random path the budget cannot pay for (:class:`InfeasibleBudget`; ``seed_random_path``
+    is then None) is skipped; after :data:`DRAWS_PER_START` ``* count`` draws the starts found
+    so far are returned (at least the straight guess)."""
     q_hat = np.asarray(config.initial.estimate, dtype=float)
-    out = [np.asarray(straight, dtype=float), np.asarray(seed_random_path, dtype=float)]
-    while len(out) < count:
-        out.append(random_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M, rng))
+    out = [np.asarray(straight, dtype=float)]
+    if seed_random_path is not None:
+        out.append(np.asarray(seed_random_path, dtype=float))
+    for _ in range(DRAWS_PER_START * count):
+        if len(out) >= count:
+            break
+        try:
+            out.append(random_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M,
+                                   rng))
+        except InfeasibleBudget:
+            continue
     return out[:count]
 
 

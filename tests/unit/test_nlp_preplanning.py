@@ -14,7 +14,7 @@ import pytest
 from sensectl import simulate
 from sensectl.config import RunConfig
 from sensectl.core import bspline, ekf
-from sensectl.initial_paths import random_path, straight_path
+from sensectl.initial_paths import InfeasibleBudget, random_path, straight_path
 from sensectl.planners import PlanningProblem, make_planner
 from sensectl.preplanning import law_preplan, nlp_preplan, preplan
 from sensectl.preplanning.nlp import (
@@ -23,7 +23,7 @@ from sensectl.preplanning.nlp import (
     PreplanningNLP,
     solve,
 )
-from sensectl.preplanning.optimum import SAME_PATH_DISTANCE, offline_optimum
+from sensectl.preplanning.optimum import SAME_PATH_DISTANCE, offline_optimum, starts
 from sensectl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -198,6 +198,32 @@ def test_the_optimum_moves_no_other_stream() -> None:
     assert a.summary["optimum_value"] == b.summary["optimum_value"]
     assert a.optimum is not None and len(a.optimum["value"]) == 4
     assert a.optimum_ctrl is not None
+
+
+def test_a_random_path_the_budget_cannot_pay_for_ends_only_the_runs_that_use_it() -> None:
+    """With M = I at r = 0.05 the budget buys 0.55 m of path, less than a random path's turns
+    cost: the straight-start planners run (the optimum starts skip the infeasible draws), the
+    random planner fails with the reason."""
+    base = load_scenario(ROOT / "scenarios" / "table1.toml").to_config()
+    config = dataclasses.replace(
+        base, robot=dataclasses.replace(base.robot, wheel_radius=0.05),
+        path=dataclasses.replace(base.path, energy_units="wheel"),
+        planner=dataclasses.replace(base.planner, optimum_starts=3))
+    problem = PlanningProblem.from_config(config)
+    with pytest.raises(InfeasibleBudget):
+        _random(config, problem, 0)
+    straight = _straight(config, problem)
+    paths = starts(config, problem, straight, None, np.random.default_rng(0), 3)
+    assert len(paths) == 3 and paths[0] is not None
+    np.testing.assert_array_equal(paths[0], straight)
+    # when no draw is feasible, the straight guess alone
+    broke = dataclasses.replace(config, path=dataclasses.replace(config.path, energy=0.2))
+    assert len(starts(broke, problem, straight, None, np.random.default_rng(0), 3)) == 1
+    cre = simulate.run(config, "cre", 0)
+    assert cre.summary["status"] == "ok", cre.summary["reason"]
+    assert cre.summary["optimum_value"] >= cre.summary["preplan_value"]
+    with pytest.raises(InfeasibleBudget):
+        simulate.run(config, "random", 0)
 
 
 def test_the_solve_does_not_depend_on_the_process_blas_threads() -> None:
