@@ -2,9 +2,16 @@
 
 Commands: ``validate``, ``schema``, ``run``, ``sweep``, ``report``, ``view`` (``docs/method.md``,
 "Results contract"). stdout carries each command's result (tables, paths, JSON); progress bars,
-notes and errors go to stderr. Exit codes: 0 success, 2 bad input (nothing is written), 1 some
-run not ``ok`` (after all the others finished), 130 interrupted (Ctrl-C), 143 terminated
-(SIGTERM).
+notes and errors go to stderr. Exit codes: 0 success; 2 the command could not start (bad input,
+an unusable output folder, an unreachable Dask scheduler, damaged files given to ``report`` or
+``view``): nothing is written; 1 some run not ``ok`` (after all the others finished), or a fault
+of the environment stopped the command after it started (disk full, a folder made read-only or
+deleted, the Dask scheduler or every worker lost): finished runs are kept and the same command
+resumes; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
+
+Every error is one ``error: ...`` line on stderr, never a traceback: :class:`_FaultReporting`
+turns what the commands do not handle themselves into that line; ``--debug`` (anywhere on the
+command line) or ``SENSECTL_DEBUG=1`` prints the traceback before it.
 
 The work happens in :mod:`sensectl.sweep`; this module only turns options into a validated
 :class:`~sensectl.cli_options.SweepOptions` (which names the options in its messages) and
@@ -20,11 +27,13 @@ import os
 import signal
 import sys
 import threading
+import traceback
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn
 
 import typer
+from typer.core import TyperGroup
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -33,13 +42,85 @@ if TYPE_CHECKING:
     from sensectl.scenario import Scenario
     from sensectl.sweep import SweepOutcome, Task
 
+#: Environment variable that, set to anything but "" or "0", shows tracebacks (as --debug does).
+DEBUG_VARIABLE = "SENSECTL_DEBUG"
+_DEBUG_FLAG = "--debug"
+
+
+#: What the command line framework raises itself (exits, usage errors): passed through.
+_FRAMEWORK_EXCEPTIONS: tuple[type[BaseException], ...] = (
+    typer.Exit, typer.Abort, KeyboardInterrupt,
+    *[c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException"],
+)
+
+
+def _debug() -> bool:
+    """Whether this invocation shows tracebacks (``--debug`` or ``SENSECTL_DEBUG``)."""
+    return os.environ.get(DEBUG_VARIABLE, "") not in ("", "0")
+
+
+class _FaultReporting(TyperGroup):
+    """The command group: ``--debug`` is accepted anywhere on the command line (it sets
+    ``SENSECTL_DEBUG`` for the invocation), and an error no command handled becomes one
+    ``error:`` line (exit 1) instead of a traceback."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:  # click.Context
+        end = args.index("--") if "--" in args else len(args)
+        if _DEBUG_FLAG in args[:end]:
+            args = [a for a in args[:end] if a != _DEBUG_FLAG] + args[end:]
+            previous = os.environ.get(DEBUG_VARIABLE)
+            os.environ[DEBUG_VARIABLE] = "1"
+            ctx.call_on_close(lambda: _restore_variable(DEBUG_VARIABLE, previous))
+        return super().parse_args(ctx, args)
+
+    def invoke(self, ctx: Any) -> Any:  # click.Context (typer vendors click)
+        try:
+            return super().invoke(ctx)
+        except _FRAMEWORK_EXCEPTIONS:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the last line of defence: never a traceback
+            _fail(_unexpected(exc), code=1, exc=exc)
+
+
+def _restore_variable(name: str, value: str | None) -> None:
+    if value is None:
+        os.environ.pop(name, None)
+    else:
+        os.environ[name] = value
+
+
+def _unexpected(exc: Exception) -> str:
+    """The line of an error no command expected: an ``OSError`` names the file and the fact,
+    anything else is a bug."""
+    if isinstance(exc, OSError):
+        from sensectl.cli_options import write_fix
+        from sensectl.sweep import os_error_fact
+
+        where = f"{exc.filename}: " if exc.filename else ""
+        return (f"{where}{os_error_fact(exc)}; {write_fix(exc)} and run the same command again "
+                f"(--debug shows where it happened)")
+    text = " ".join(str(exc).split())  # one line, whatever the message
+    return (f"unexpected {type(exc).__name__}: {text} (a bug in sensectl? run the same command "
+            f"with --debug, or {DEBUG_VARIABLE}=1, for the traceback, and report it)")
+
+
 app = typer.Typer(
     name="sensectl",
     help="Optimal active sensing with process and measurement noise (Cognetti et al., ICRA 2018).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,
+    cls=_FaultReporting,
 )
+
+
+@app.callback()
+def _main(
+    debug: Annotated[bool, typer.Option(
+        _DEBUG_FLAG, help=f"Print the traceback of an error (also {DEBUG_VARIABLE}=1); "
+                          "accepted anywhere on the command line.")] = False,
+) -> None:
+    """Optimal active sensing with process and measurement noise (Cognetti et al., ICRA 2018)."""
 
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
 OutOpt = Annotated[
@@ -62,7 +143,12 @@ def _error(message: str) -> None:
     typer.echo(f"error: {message}", err=True)
 
 
-def _fail(messages: str | Sequence[str], code: int = 2) -> NoReturn:
+def _fail(messages: str | Sequence[str], code: int = 2,
+          exc: BaseException | None = None) -> NoReturn:
+    """Print one ``error:`` line per message and exit with ``code``; with ``--debug``, the
+    traceback of ``exc`` first."""
+    if exc is not None and _debug():
+        traceback.print_exception(exc, file=sys.stderr)
     for message in [messages] if isinstance(messages, str) else messages:
         _error(message)
     raise typer.Exit(code)
@@ -162,7 +248,7 @@ class RichProgress:
             self._bar.update(self._task, advance=1, failures=self._failures)
 
     def note(self, message: str) -> None:
-        self.console.print(message, markup=False)
+        self.console.print(message, markup=False, soft_wrap=True)  # one line: grep-able
 
     def stop(self) -> None:
         if self._bar is not None:
@@ -194,8 +280,8 @@ def _err_pos(row: dict[str, Any]) -> float:
 def _execute(scenario: Scenario, options: SweepOptions, *, label: str, quiet: bool) -> SweepOutcome:
     """Run the sweep engine with a progress bar; map its errors to exit codes and to lines
     naming the options that fix them."""
-    from sensectl.cli_options import folder_problems
-    from sensectl.sweep import SweepError, run_sweep
+    from sensectl.cli_options import folder_problems, stopped_message
+    from sensectl.sweep import SweepError, SweepStopped, run_sweep
 
     console = _stderr()
     progress = RichProgress(console, enabled=not quiet, label=label)
@@ -203,7 +289,10 @@ def _execute(scenario: Scenario, options: SweepOptions, *, label: str, quiet: bo
         with _sigterm_as_interrupt():
             return run_sweep(scenario, options, progress=progress)
     except SweepError as exc:
-        _fail(folder_problems(exc))
+        _fail(folder_problems(exc), exc=exc)
+    except SweepStopped as exc:
+        progress.stop()
+        _fail(stopped_message(exc), code=1, exc=exc)
     except KeyboardInterrupt as exc:
         progress.stop()
         console.print("interrupted: finished runs are kept; run the same command again to resume",
@@ -303,6 +392,12 @@ def sweep(
         typer.Option("--scheduler", help="Dask scheduler address [default: a local cluster].",
                      show_default=False),
     ] = None,
+    connect_timeout: Annotated[
+        float,
+        typer.Option("--connect-timeout", metavar="SECONDS",
+                     help="How long to wait for the Dask scheduler and a worker, at the start "
+                          "and whenever they are lost."),
+    ] = 10.0,
     out: OutOpt = None,
     record: RecordOpt = True,
     force: ForceOpt = False,
@@ -318,7 +413,8 @@ def sweep(
     options = _options(
         out=_default_out(sc, out), seeds=tuple(range(max(n_seeds, 0))), use_grid=True,
         executor=executor, jobs=os.cpu_count() or 1 if jobs is None else jobs,
-        scheduler=scheduler, record=record, force=force, command=tuple(sys.argv),
+        scheduler=scheduler, connect_timeout=connect_timeout, record=record, force=force,
+        command=tuple(sys.argv),
     )
     outcome = _execute(sc, options, label=f"sweep {sc.name}", quiet=quiet)
     _print_sweep_table(outcome)
@@ -369,16 +465,45 @@ def report(
     fmt: Annotated[
         Literal["md", "html", "json"], typer.Option("--format", "-f", help="Report format.")
     ] = "md",
+    figure_formats: Annotated[
+        str,
+        typer.Option("--figures", metavar="FORMATS",
+                     help="Figure formats, comma-separated: png, pdf, svg (vector formats embed "
+                          "their fonts). The report shows the PNG (the SVG if only vector "
+                          "formats are asked; with pdf alone the PNG is written too)."),
+    ] = "png",
+    figure_width: Annotated[
+        str,
+        typer.Option("--figure-width", metavar="WIDTH",
+                     help="Figure width: column (3.5 in, one column of a two-column paper), "
+                          "page (7 in, both columns) or inches (2-20); several comma-separated "
+                          "write the first into report/figures/ and each further one into "
+                          "report/figures/<width>/."),
+    ] = "page",
 ) -> None:
-    """Build the report of a results folder; print its path (or its data as JSON)."""
+    """Build the report of a results folder; print its path (or its data as JSON).
+
+    Writes report.md/.html/.json, stats.csv, figures/ (each with its data as CSV), tables/*.tex.
+    """
     if not results_dir.is_dir():
         _fail(f"{results_dir}: no such results folder")
     from sensectl.report import ReportError, build_report
 
     try:
-        output = build_report(results_dir, fmt)
+        output = build_report(results_dir, fmt, figure_formats=figure_formats,
+                              figure_width=figure_width)
     except ReportError as exc:
-        _fail(str(exc))
+        _fail(str(exc), exc=exc)
+    except OSError as exc:
+        from sensectl.cli_options import write_fix
+        from sensectl.sweep import os_error_fact
+
+        where = f" ({exc.filename})" if exc.filename else ""
+        _fail(f"cannot write the report into {results_dir / 'report'}: {os_error_fact(exc)}"
+              f"{where}; the previous report, if any, is unchanged; {write_fix(exc)} and run "
+              "the same command again", code=1, exc=exc)
+    for note in output.notes:
+        typer.echo(f"warning: {note}", err=True)
     if fmt == "json":
         typer.echo(json.dumps(output.data, indent=2, default=str))
     else:
@@ -395,13 +520,15 @@ def view(
         _fail(f"{run_dir}: no such run folder")
     if not (run_dir / "recording.rrd").is_file():
         _fail(f"{run_dir}: no recording.rrd (was it run with --no-record?)")
-    from sensectl.recording.rerun import RecordingError
+    from sensectl.recording.rerun import DamagedRecordingError, RecordingError
     from sensectl.recording.rerun import view as open_viewer
 
     try:
         open_viewer(run_dir)
+    except DamagedRecordingError as exc:
+        _fail(str(exc), exc=exc)
     except RecordingError as exc:
-        _fail(str(exc), code=1)
+        _fail(str(exc), code=1, exc=exc)
 
 
 if __name__ == "__main__":  # pragma: no cover - `python -m sensectl.cli`

@@ -4,12 +4,14 @@ fixes it (``--seeds: ...``, ``--scheduler needs --executor dask``, ``--out: ...`
 
 :class:`SweepOptions` is a :class:`~sensectl.sweep.SweepRequest` validated by pydantic:
 :func:`sweep_options` builds one or raises :class:`OptionsError` with one line per problem;
-:func:`folder_problems` words the engine's folder errors for the command line. The engine
+:func:`folder_problems` words the engine's errors that stop a sweep before it starts (exit 2)
+and :func:`stopped_message` those that stop it after (exit 1), for the command line. The engine
 itself knows no option names (and imports no pydantic).
 """
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Mapping
 from typing import Any
 
@@ -21,8 +23,10 @@ from sensectl.sweep import (
     FolderLockedError,
     FolderMismatchError,
     OutputFolderError,
+    SchedulerUnreachableError,
     SweepError,
     SweepRequest,
+    SweepStopped,
     check_output_dir,
 )
 
@@ -30,6 +34,7 @@ from sensectl.sweep import (
 OPTION_NAMES = {
     "out": "--out", "seeds": "--seeds", "planners": "--planner", "executor": "--executor",
     "jobs": "--jobs", "scheduler": "--scheduler", "record": "--record", "force": "--force",
+    "connect_timeout": "--connect-timeout",
 }
 
 
@@ -89,10 +94,20 @@ class SweepOptions(SweepRequest):
             raise ValueError(f"at least one worker is needed (got {value})")
         return value
 
+    @field_validator("connect_timeout")
+    @classmethod
+    def _positive_timeout(cls, value: float) -> float:
+        if not value > 0:
+            raise ValueError(f"must be a positive number of seconds (got {value:g})")
+        return value
+
     @model_validator(mode="after")
     def _scheduler_needs_dask(self) -> SweepOptions:
         if self.scheduler is not None and self.executor != "dask":
             raise ValueError("--scheduler needs --executor dask")
+        if self.executor == "dask" and importlib.util.find_spec("distributed") is None:
+            raise ValueError("--executor dask needs Dask, which is not installed: "
+                             "pip install 'sensectl[dask]'")
         return self
 
 
@@ -123,4 +138,51 @@ def folder_problems(exc: SweepError) -> list[str]:
     if isinstance(exc, FolderMismatchError):
         hint = " (`sensectl run` ignores the grid, `sensectl sweep` uses it)" if exc.layouts else ""
         return [f"--out: {exc}{hint}; use --force to replace them or choose another --out"]
+    if isinstance(exc, SchedulerUnreachableError):
+        return [f"--scheduler: {exc}; nothing was written. {_SCHEDULER_FIXES[exc.kind]}"]
     return list(exc.problems)
+
+
+#: What to do about a Dask scheduler that cannot be used (``SchedulerUnreachableError.kind``).
+_SCHEDULER_FIXES = {
+    "address": "Give it as tcp://HOST:PORT",
+    "unreachable": "Check the address and that the scheduler runs, or wait longer with "
+                   "--connect-timeout",
+    "not-dask": "Check the address: the scheduler's own port (8786 unless set), not its "
+                "dashboard's",
+    "idle": "Start a worker (`dask worker ADDRESS`), or wait longer with --connect-timeout",
+}
+
+
+#: What to do before resuming, per kind of fault (``SweepStopped.kind``).
+_FIXES = {
+    "space": "free some space (or raise the quota), then ",
+    "access": "make it writable again, then ",
+    "cluster": "once the scheduler and a worker are back, ",
+    "io": "",
+}
+
+
+def write_fix(exc: OSError) -> str:
+    """What to do about a write that failed with ``exc``, as the start of a sentence."""
+    from sensectl.sweep.faults import write_fault
+
+    return {"space": "free some space (or raise the quota)",
+            "access": "make it writable"}.get(write_fault(exc), "fix that")
+
+
+def stopped_message(exc: SweepStopped) -> str:
+    """The line a sweep stopped by its environment prints (exit 1): what happened, what is
+    kept, what to do."""
+    if exc.kind == "deleted":
+        return (f"{exc.fact}: the {exc.finished} of {exc.total} runs that had finished went with "
+                "it; the same command starts again")
+    if exc.kind == "moved":
+        there = f" (or resume there with --out {exc.path})" if exc.path is not None else ""
+        return (f"{exc.fact}: {exc.finished} of {exc.total} runs finished and are kept in it; "
+                f"move it back and run the same command to resume{there}")
+    if exc.kind == "cluster":
+        return (f"{exc.fact}: {exc.finished} of {exc.total} runs finished and are kept; "
+                f"{_FIXES['cluster']}run the same command to resume")
+    return (f"{exc.fact}: {exc.finished} of {exc.total} runs finished and are kept, nothing "
+            f"partial; {_FIXES[exc.kind]}run the same command to resume")

@@ -6,6 +6,12 @@ Layout (``docs/method.md``, "Results contract"; README, "Results folder")::
     DIR/summary.parquet
     DIR/runs[/<point>]/<planner>/seed-<k>/{summary.json, timeseries.parquet, plan.parquet,
                                           [optimum.parquet,] recording.mcap, recording.rrd}
+
+Damage done outside sensectl (a truncated table, a summary that is not JSON) is found by
+:func:`run_problem`; a ``summary.parquet`` that misses runs (its writer was killed while
+rebuilding it) by :func:`summary_is_current`, and :func:`load` then builds the table from the
+runs' ``summary.json`` files instead. A failed write names the file it was writing (not its
+temporary file), so that the caller can say which one.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ import secrets
 import socket
 import subprocess
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
@@ -104,6 +110,17 @@ def fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _naming(exc: OSError, path: Path) -> OSError:
+    """``exc`` as an ``OSError`` of the same errno (and subclass) naming ``path``.
+
+    Writers fail with errors that name nothing (``write``, pyarrow's ``Error writing bytes``)
+    or the temporary file; the caller needs the file that could not be written.
+    """
+    if exc.errno is None:
+        return exc
+    return OSError(exc.errno, os.strerror(exc.errno), str(path))
+
+
 @contextmanager
 def atomic_output(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success fsync it, rename it to ``path`` and
@@ -112,10 +129,14 @@ def atomic_output(path: Path) -> Iterator[Path]:
     this one primitive.
 
     The file gets the mode of a file created the ordinary way (0o666 minus the umask); the
-    process umask is never touched (thread-safe).
+    process umask is never touched (thread-safe). An ``OSError`` (disk full, read-only, ...)
+    is raised naming ``path``, whatever file the failing call named.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _create_temporary(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = _create_temporary(path)
+    except OSError as exc:
+        raise _naming(exc, path) from exc
     try:
         yield tmp
         fd = os.open(tmp, os.O_RDWR | os.O_CLOEXEC)  # the writer's data, before the rename
@@ -124,10 +145,16 @@ def atomic_output(path: Path) -> Iterator[Path]:
         finally:
             os.close(fd)
         os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+    except BaseException as exc:
+        with suppress(OSError):  # a read-only or vanished folder refuses this too
+            tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise _naming(exc, path) from exc
         raise
-    fsync_dir(path.parent)
+    try:
+        fsync_dir(path.parent)
+    except OSError as exc:
+        raise _naming(exc, path) from exc
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -183,10 +210,90 @@ def read_run_summary(path: Path) -> dict[str, Any]:
     return {k: (math.nan if v is None else v) for k, v in row.items()}
 
 
-def iter_run_summaries(root: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
-    """Every finished run below ``root/runs`` (a ``summary.json`` exists), in sorted order."""
+def iter_run_summaries(
+    root: Path, *, skip_damaged: bool = False
+) -> Iterator[tuple[Path, dict[str, Any]]]:
+    """Every finished run below ``root/runs`` (a ``summary.json`` exists), in sorted order.
+
+    A ``summary.json`` that does not read back raises, or is skipped with ``skip_damaged``
+    (:func:`run_problem` says what is wrong with it).
+    """
     for path in sorted((root / "runs").rglob(RUN_SUMMARY)):
-        yield path.parent, read_run_summary(path)
+        try:
+            row = read_run_summary(path)
+        except (OSError, ValueError):
+            if skip_damaged:
+                continue
+            raise
+        yield path.parent, row
+
+
+def _parquet_problem(path: Path) -> str | None:
+    """Why ``path`` is not a readable Parquet file (its footer is checked), or ``None``."""
+    import pyarrow.parquet as pq
+
+    if not path.exists():
+        return f"{path} is missing"
+    try:
+        pq.read_metadata(path)
+    except (OSError, ValueError) as exc:
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return f"{path} is damaged ({detail})"
+    return None
+
+
+def run_problem(run: Path) -> str | None:
+    """Why the finished run in the folder ``run`` does not read back, or ``None``.
+
+    Checks that ``summary.json`` is a JSON object with a ``status``, and, for a run that
+    produced a result (any status but ``failed``), that its tables are there and end with a
+    valid Parquet footer (a truncated file does not). Recordings are not checked.
+    """
+    summary = run / RUN_SUMMARY
+    try:
+        row = json.loads(summary.read_text())
+    except FileNotFoundError:
+        return f"{summary} is missing"
+    except (OSError, ValueError) as exc:
+        what = "not valid JSON" if isinstance(exc, ValueError) else os.strerror(exc.errno or 5)
+        return f"{summary} is damaged ({what})"
+    if not isinstance(row, dict) or "status" not in row:
+        return f"{summary} is damaged (not a run summary)"
+    if row.get("status") == "failed":
+        return None  # a run that produced nothing has no tables
+    tables = [run / TIMESERIES, run / PLAN]
+    if (run / OPTIMUM).exists():
+        tables.append(run / OPTIMUM)
+    for table in tables:
+        problem = _parquet_problem(table)
+        if problem is not None:
+            return problem
+    return None
+
+
+def summary_is_current(root: Path) -> bool:
+    """Whether ``DIR/summary.parquet`` holds every finished run: it reads back, has one row per
+    readable ``summary.json`` (as :func:`rebuild_summary` writes it) and is newer than each.
+
+    It is not while a sweep runs, nor after its writer was killed while rebuilding it (the
+    previous table, or none, is then on disk); the next sweep, or ``sensectl report``, rebuilds
+    it.
+    """
+    import pyarrow.parquet as pq
+
+    path = Path(root) / SUMMARY
+    try:
+        built = path.stat().st_mtime_ns
+        rows = int(pq.read_metadata(path).num_rows)
+    except (OSError, ValueError):
+        return False
+    runs = list((Path(root) / RUNS).rglob(RUN_SUMMARY))
+    try:
+        if any(run.stat().st_mtime_ns > built for run in runs):
+            return False
+    except OSError:
+        return False
+    return rows == sum(1 for _ in iter_run_summaries(Path(root), skip_damaged=True))
 
 
 @dataclass(frozen=True)
@@ -210,16 +317,20 @@ class Results:
 def load(root: str | Path) -> Results:
     """Load a results folder written by ``sensectl run`` or ``sensectl sweep``.
 
-    ``summary.parquet`` is used when present; otherwise the table is rebuilt from the runs'
-    ``summary.json`` files (e.g. for a sweep that is still running).
+    ``summary.parquet`` is used when it holds every finished run (:func:`summary_is_current`);
+    otherwise the table is built from the runs' ``summary.json`` files (a sweep still running,
+    or one killed while rebuilding the table), skipping those that do not read back.
     """
     root = Path(root)
     manifest = read_manifest(root) or {}
-    summary_path = root / SUMMARY
-    if summary_path.exists():
-        summary = pd.read_parquet(summary_path)
-    else:
-        summary = pd.DataFrame([row for _, row in iter_run_summaries(root)])
+    summary: pd.DataFrame | None = None
+    if summary_is_current(root):
+        try:
+            summary = pd.read_parquet(root / SUMMARY)
+        except (OSError, ValueError):
+            summary = None
+    if summary is None:
+        summary = summary_frame([row for _, row in iter_run_summaries(root, skip_damaged=True)])
     return Results(root=root, manifest=manifest, summary=summary)
 
 
@@ -364,10 +475,11 @@ def rebuild_summary(root: Path) -> pd.DataFrame:
     """Rebuild ``DIR/summary.parquet`` from every run's ``summary.json`` (atomically).
 
     Only the small summary rows are read, never the per-run tables, so this is cheap for any
-    number of runs. Returns the table written (an empty table writes no file).
+    number of runs. A ``summary.json`` that does not read back is left out (a sweep runs its run
+    again). Returns the table written (an empty table writes no file).
     """
     root = Path(root)
-    frame = summary_frame([row for _, row in iter_run_summaries(root)])
+    frame = summary_frame([row for _, row in iter_run_summaries(root, skip_damaged=True)])
     if frame.empty:
         (root / SUMMARY).unlink(missing_ok=True)
         return frame

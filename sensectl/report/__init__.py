@@ -386,8 +386,8 @@ def _refresh_summary(root: Path) -> str | None:
                 "runs finished so far")
     except OSError:
         return None  # a folder we cannot write: the table is built in memory all the same
-    return (f"{root / results.SUMMARY} was out of date or damaged (a sweep stopped while "
-            "rebuilding it?): rebuilt from the runs' summary.json files")
+    return (f"{root / results.SUMMARY} did not match the runs' summary.json files (out of "
+            "date or damaged): rebuilt from them")
 
 
 def _run_key(root: Path, run: Path) -> dict[str, Any] | None:

@@ -14,6 +14,8 @@ Modules, each owning one concern:
   protocol it reports through (it never prints).
 * :mod:`~sensectl.sweep.folder` : the results folder's guard (:func:`check_output_dir`,
   :class:`FolderLock`, :func:`check_folder`, clearing and clean-up) and its errors.
+* :mod:`~sensectl.sweep.faults` : faults of the environment (:class:`SweepStopped` after the
+  start, :class:`SchedulerUnreachableError` before it, :class:`ExecutorLost`) and their words.
 * :mod:`~sensectl.sweep.command` : the whole sweep, :func:`run_sweep`, from a
   :class:`SweepRequest` of plain, already validated values (the command line validates its
   options in :mod:`sensectl.cli_options`).
@@ -30,6 +32,9 @@ Guarantees (``docs/method.md``, "Reproducibility" and "Results contract"):
   breaks the process pool: the pool is rebuilt and every task that was in flight is retried
   *alone* (one task in flight), so a second death is attributable; a task that dies twice is
   written as status ``"failed"`` with the reason, and the sweep goes on.
+* **Faults of the environment** (disk full, a folder that refuses writes or vanishes, a lost
+  Dask scheduler or every worker) stop the sweep with :class:`SweepStopped`: finished runs
+  kept, nothing partial, manifest ``interrupted``; the same request resumes.
 * **Identical numbers** for any executor and number of workers: the worker only calls
   ``sensectl.simulate.run(config, planner, seed)``, whose streams derive from the scenario
   seed and the seed index alone.
@@ -49,6 +54,7 @@ from sensectl.sweep.engine import (
     write_run,
 )
 from sensectl.sweep.executors import (
+    CONNECT_TIMEOUT,
     FORKSERVER_PRELOAD,
     DaskExecutor,
     Executor,
@@ -57,10 +63,17 @@ from sensectl.sweep.executors import (
     default_start_method,
     make_executor,
 )
+from sensectl.sweep.faults import (
+    ExecutorLost,
+    SchedulerUnreachableError,
+    SweepStopped,
+    os_error_fact,
+)
 from sensectl.sweep.folder import (
     FolderLock,
     FolderLockedError,
     FolderMismatchError,
+    FolderWatch,
     Layout,
     OutputFolderError,
     SweepError,
@@ -82,12 +95,14 @@ from sensectl.sweep.tasks import (
 from sensectl.sweep.worker import record_in_worker, run_task
 
 __all__ = [
-    "FORKSERVER_PRELOAD", "MAX_ATTEMPTS", "STATUSES", "DaskExecutor", "ExecutionReport",
-    "Executor", "ExecutorKind", "FolderLock", "FolderLockedError", "FolderMismatchError",
-    "Layout", "Outcome", "OutputFolderError", "ProcessExecutor", "Progress", "Recorded",
-    "SilentProgress", "SweepError", "SweepOutcome", "SweepRequest", "Task", "check_folder",
+    "CONNECT_TIMEOUT", "FORKSERVER_PRELOAD", "MAX_ATTEMPTS", "STATUSES", "DaskExecutor",
+    "ExecutionReport", "Executor", "ExecutorKind", "ExecutorLost", "FolderLock",
+    "FolderLockedError", "FolderMismatchError", "Layout", "Outcome", "OutputFolderError",
+    "ProcessExecutor", "Progress", "Recorded", "SchedulerUnreachableError", "SilentProgress",
+    "SweepError", "SweepOutcome", "SweepRequest", "SweepStopped", "Task", "check_folder",
     "check_output_dir", "clear_results", "default_start_method", "execute", "failure_row",
-    "iter_rows", "layout_of", "make_executor", "plan_tasks", "record_in_worker",
-    "remove_stale_temporaries", "run_sweep", "run_task", "write_run",
+    "FolderWatch", "iter_rows", "layout_of", "make_executor", "os_error_fact",
+    "plan_tasks", "record_in_worker", "remove_stale_temporaries", "run_sweep", "run_task",
+    "write_run",
 ]
 

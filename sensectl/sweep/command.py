@@ -19,9 +19,11 @@ from typing import TYPE_CHECKING, Any
 
 from sensectl import results
 from sensectl.sweep.engine import ExecutionReport, Progress, SilentProgress, execute
-from sensectl.sweep.executors import Executor, ExecutorKind, make_executor
+from sensectl.sweep.executors import CONNECT_TIMEOUT, Executor, ExecutorKind, make_executor
+from sensectl.sweep.faults import SweepStopped, os_error_fact, write_fault
 from sensectl.sweep.folder import (
     FolderLock,
+    FolderWatch,
     OutputFolderError,
     check_folder,
     check_output_dir,
@@ -49,9 +51,10 @@ class SweepRequest:
     ``planners`` : the planners to run (known names); ``None``: the scenario's. ``use_grid`` :
     one task per point of the scenario's ``[sweep]`` grid (else the base scenario only).
     ``executor``, ``jobs`` (>= 1), ``scheduler`` (a Dask scheduler address; ``"dask"`` only) :
-    where the runs execute. ``record`` : write each run's recordings. ``force`` : replace the
-    results of another scenario or layout in ``out``. ``command`` : the command line, for the
-    manifest.
+    where the runs execute. ``connect_timeout`` (> 0) : seconds to wait for the scheduler and a
+    worker, at the start and whenever they are lost. ``record`` : write each run's recordings.
+    ``force`` : replace the results of another scenario or layout in ``out``. ``command`` : the
+    command line, for the manifest.
     """
 
     out: Path
@@ -61,6 +64,7 @@ class SweepRequest:
     executor: ExecutorKind = "process"
     jobs: int = field(default_factory=_cpu_count)
     scheduler: str | None = None
+    connect_timeout: float = CONNECT_TIMEOUT
     record: bool = True
     force: bool = False
     command: tuple[str, ...] = ()
@@ -91,17 +95,23 @@ def run_sweep(
 ) -> SweepOutcome:
     """Run (or resume) a sweep of ``scenario`` into ``request.out``.
 
-    Checks the folder before creating anything, takes the folder lock, checks the digest
-    (refusing or, with ``force``, clearing), writes ``manifest.json``, runs the remaining tasks,
-    rebuilds ``summary.parquet`` and completes the manifest. ``make`` builds the executor
-    (default: the request's); ``worker`` runs one task in a worker (a top-level, picklable
-    callable: tests pass one that injects faults).
+    Checks the folder before creating anything, connects to a Dask scheduler (when one is asked
+    for and some run remains), takes the folder lock, checks the digest (refusing or, with
+    ``force``, clearing), writes ``manifest.json``, runs the remaining tasks, rebuilds
+    ``summary.parquet`` and completes the manifest. ``make`` builds the executor (default: the
+    request's); ``worker`` runs one task in a worker (a top-level, picklable callable: tests
+    pass one that injects faults).
 
     Raises
     ------
     SweepError
-        A folder that cannot be used (nothing was written): :class:`OutputFolderError`,
-        :class:`FolderLockedError`, :class:`FolderMismatchError`.
+        The sweep cannot start (nothing was written): :class:`OutputFolderError` (also when the
+        folder refuses the first write), :class:`FolderLockedError`,
+        :class:`FolderMismatchError`, :class:`~sensectl.sweep.faults.SchedulerUnreachableError`.
+    SweepStopped
+        A fault of the environment stopped the sweep after it started (disk full, a folder that
+        refuses writes or vanished, the executor lost): the finished runs are kept, nothing
+        partial is left, the manifest is marked ``interrupted`` where the folder allows it.
     KeyboardInterrupt
         Interrupted: workers ended, nothing partial left, manifest marked ``interrupted``.
     """
@@ -114,12 +124,16 @@ def run_sweep(
     digest = scenario.digest()
     root = Path(request.out)
     progress = progress or SilentProgress()
-    if make is None:
-        def make() -> Executor:
-            return make_executor(request.executor, request.jobs, request.scheduler)
-
-    root.mkdir(parents=True, exist_ok=True)
-    with FolderLock(root):
+    with contextlib.ExitStack() as stack:
+        if make is None:
+            make = _executor_factory(request, tasks, root, stack)
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            lock = FolderLock(root).acquire()
+        except OSError as exc:
+            raise OutputFolderError(f"cannot write {exc.filename or root}: "
+                                    f"{os_error_fact(exc)}") from exc
+        stack.callback(lock.release)
         previous = check_folder(root, digest, layout, force=request.force)
         remove_stale_temporaries(root)
         manifest = results.build_manifest(
@@ -140,26 +154,85 @@ def run_sweep(
             started=results.utc_now(),
             previous=previous,
         )
-        results.write_manifest(root, manifest)
+        try:
+            results.write_manifest(root, manifest)
+        except OSError as exc:
+            raise OutputFolderError(f"cannot write {exc.filename or root}: "
+                                    f"{os_error_fact(exc)}") from exc
+        watch = stack.enter_context(FolderWatch(root))
         metadata = {"scenario": str(scenario.name), "digest": digest}
         try:
             report = execute(tasks, root, make, record=request.record, metadata=metadata,
                              progress=progress, worker=worker)
-        except BaseException:
+            summary = results.rebuild_summary(root)
+        except BaseException as exc:
             manifest.update(status="interrupted", finished=results.utc_now())
-            with contextlib.suppress(Exception):
-                results.rebuild_summary(root)
-                results.write_manifest(root, manifest)
+            marked = _mark_interrupted(watch, manifest)
+            if isinstance(exc, SweepStopped):
+                exc.manifest_marked = marked
+            elif isinstance(exc, OSError):  # rebuilding the summary table
+                done = sum((task.run_dir(root) / results.RUN_SUMMARY).exists() for task in tasks)
+                path = Path(exc.filename) if exc.filename else root / results.SUMMARY
+                raise SweepStopped(f"cannot write {path}: {os_error_fact(exc)}",
+                                   write_fault(exc), done, len(tasks), path, marked) from exc
             raise
-        summary = results.rebuild_summary(root)
         manifest.update(
             status="complete",
             finished=results.utc_now(),
             counts={"total": report.total, "skipped": report.skipped, "ran": report.ran,
                     **dict(report.statuses)},
         )
-        results.write_manifest(root, manifest)
+        try:
+            results.write_manifest(root, manifest)
+        except OSError as exc:
+            raise SweepStopped(f"cannot write {root / results.MANIFEST}: {os_error_fact(exc)}",
+                               write_fault(exc), report.total, report.total,
+                               root / results.MANIFEST) from exc
     return SweepOutcome(root=root, report=report, summary=summary, tasks=tasks)
+
+
+def _executor_factory(request: SweepRequest, tasks: Sequence[Task], root: Path,
+                      stack: contextlib.ExitStack) -> Callable[[], Executor]:
+    """The request's executor, built lazily (only when some task remains), except a Dask
+    scheduler: it is reached now, before anything is written, so that an unreachable one
+    (:class:`~sensectl.sweep.faults.SchedulerUnreachableError`) leaves no trace. ``stack``
+    closes it if the sweep does not get to use it."""
+    def make() -> Executor:
+        return make_executor(request.executor, request.jobs, request.scheduler,
+                             connect_timeout=request.connect_timeout)
+
+    pending = request.force or any(not (task.run_dir(root) / results.RUN_SUMMARY).exists()
+                                   for task in tasks)  # (force may clear the folder)
+    if request.executor != "dask" or request.scheduler is None or not pending:
+        return make
+    connected: list[Executor] = [make()]
+
+    def close_unused() -> None:
+        if connected:
+            connected.pop().close(cancel=True)
+
+    stack.callback(close_unused)
+
+    def take() -> Executor:
+        return connected.pop() if connected else make()
+
+    return take
+
+
+def _mark_interrupted(watch: FolderWatch, manifest: dict[str, Any]) -> bool:
+    """Write the manifest marked ``interrupted`` (and rebuild ``summary.parquet``) if the folder
+    is still the sweep's and takes writes; whether the manifest was written. A folder deleted or
+    moved away is not recreated."""
+    root = watch.root
+    if not watch.intact():
+        return False
+    with contextlib.suppress(Exception):
+        results.rebuild_summary(root)
+    try:
+        results.write_manifest(root, manifest)
+    except Exception:  # noqa: BLE001 - the fault being reported matters more
+        return False
+    return True
 
 
 def _points(tasks: Sequence[Task]) -> dict[str, dict[str, Any]]:

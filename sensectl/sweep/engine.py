@@ -10,6 +10,13 @@ writes files (:func:`write_run`); a run is done when its ``summary.json`` exists
 
 The engine never prints: it reports through the :class:`Progress` protocol (the CLI draws a
 progress bar; :class:`SilentProgress` reports nothing).
+
+Faults of the environment stop the loop with :class:`~sensectl.sweep.faults.SweepStopped`
+(counting the finished runs): a write that fails (disk full, quota, read-only, permissions),
+the results folder deleted or moved away (checked before each write, so that no write recreates
+it), or the executor lost. The run being written is removed, so nothing partial is left. A
+finished run whose files do not read back (``sensectl.results.run_problem``) is run again,
+and said through ``progress.note``.
 """
 
 from __future__ import annotations
@@ -26,6 +33,8 @@ from typing import Any, Protocol
 from sensectl import results
 from sensectl.runresult import RunResult
 from sensectl.sweep.executors import Executor
+from sensectl.sweep.faults import ExecutorLost, SweepStopped, os_error_fact, write_fault
+from sensectl.sweep.folder import FolderWatch
 from sensectl.sweep.tasks import MAX_ATTEMPTS, Outcome, Recorded, Task, failure_row
 from sensectl.sweep.worker import record_in_worker, run_task
 
@@ -91,7 +100,7 @@ def write_run(root: Path, task: Task, outcome: Outcome, *, progress: Progress) -
     path = task.run_dir(root)
     if path.exists():
         shutil.rmtree(path)
-    path.mkdir(parents=True)
+    _make_below(root, path)
     files: dict[str, bytes] = {}
     if isinstance(outcome, Recorded):
         files = outcome.files
@@ -113,15 +122,32 @@ def write_run(root: Path, task: Task, outcome: Outcome, *, progress: Progress) -
     return row
 
 
-def _done_row(task: Task, root: Path) -> dict[str, Any] | None:
-    """The row of a finished run (its ``summary.json``), or ``None`` if it still has to run."""
-    path = task.run_dir(root) / results.RUN_SUMMARY
-    if not path.exists():
+def _make_below(root: Path, path: Path) -> None:
+    """Create ``path`` and its missing parents below ``root``, never ``root`` itself: a results
+    folder deleted while the sweep runs must not come back as an empty one."""
+    current = root
+    for part in path.relative_to(root).parts:
+        current = current / part
+        current.mkdir(exist_ok=True)
+
+
+def _done_row(task: Task, root: Path, progress: Progress) -> dict[str, Any] | None:
+    """The row of a finished run (its ``summary.json``), or ``None`` if it still has to run.
+
+    A run whose files do not read back (damaged outside sensectl: atomic writes leave nothing
+    partial) is run again, and the progress is told why.
+    """
+    run = task.run_dir(root)
+    if not (run / results.RUN_SUMMARY).exists():
         return None
-    try:
-        return results.read_run_summary(path)
-    except (OSError, ValueError):
-        return None  # unreadable (cannot happen with atomic writes): run it again
+    problem = results.run_problem(run)
+    if problem is None:
+        try:
+            return results.read_run_summary(run / results.RUN_SUMMARY)
+        except (OSError, ValueError) as exc:
+            problem = f"{run / results.RUN_SUMMARY} cannot be read ({exc})"
+    progress.note(f"warning: {task.label}: {problem}: running it again")
+    return None
 
 
 # --- the loop -----------------------------------------------------------------------------------
@@ -166,7 +192,7 @@ def execute(
     report = ExecutionReport(total=len(tasks))
     todo: deque[Task] = deque()
     for task in tasks:
-        row = _done_row(task, root)
+        row = _done_row(task, root, progress)
         if row is None:
             todo.append(task)
         else:
@@ -180,6 +206,7 @@ def execute(
     suspects: deque[Task] = deque()  # lost with a broken pool: retried one at a time, alone
     inflight: dict[Future[Outcome], Task] = {}
     writing: Path | None = None
+    watch = FolderWatch(root) if root.is_dir() else None
     executor = make()
     broken = False  # the pool broke: take the in-flight futures' results, then restart
     lost: list[Task] = []  # tasks lost with the current break
@@ -203,8 +230,15 @@ def execute(
                         progress.note(f"warning: {task.label} killed its worker process on "
                                       f"each of {max_attempts} attempts: marked failed")
                     assert outcome is not None
+                    if watch is not None and not watch.intact():
+                        raise _gone(watch, report)
                     writing = task.run_dir(root)
-                    row = write_run(root, task, outcome, progress=progress)
+                    try:
+                        row = write_run(root, task, outcome, progress=progress)
+                    except OSError as exc:
+                        if watch is not None and not watch.intact():
+                            raise _gone(watch, report) from exc
+                        raise _write_stopped(exc, writing, report) from exc
                     writing = None
                     del outcome
                     report.ran += 1
@@ -221,12 +255,37 @@ def execute(
                 executor.restart()
                 broken = False
         cancel = False
+    except ExecutorLost as exc:
+        raise SweepStopped(str(exc), "cluster", report.skipped + report.ran,
+                           report.total) from exc
     finally:
         executor.close(cancel=cancel)
-        if writing is not None and not (writing / results.RUN_SUMMARY).exists():
+        if (writing is not None and (watch is None or watch.intact())
+                and not (writing / results.RUN_SUMMARY).exists()):
             shutil.rmtree(writing, ignore_errors=True)
+        if watch is not None:
+            watch.close()
         progress.stop()
     return report
+
+
+def _gone(watch: FolderWatch, report: ExecutionReport) -> SweepStopped:
+    """The fault of a results folder that is no longer where the sweep started."""
+    done = report.skipped + report.ran
+    if watch.deleted():
+        return SweepStopped(f"the results folder {watch.root} was deleted while the sweep ran",
+                            "deleted", done, report.total)
+    where = watch.moved_to()
+    to = f"to {where}" if where is not None else "away"
+    return SweepStopped(f"the results folder {watch.root} was moved {to} while the sweep ran",
+                        "moved", done, report.total, where)
+
+
+def _write_stopped(exc: OSError, run: Path, report: ExecutionReport) -> SweepStopped:
+    """The fault of a failed write of the run folder ``run``, naming the file it was writing."""
+    path = Path(exc.filename) if isinstance(exc.filename, str) and exc.filename else run
+    return SweepStopped(f"cannot write {path}: {os_error_fact(exc)}", write_fault(exc),
+                        report.skipped + report.ran, report.total, path)
 
 
 def _outcome(
@@ -240,6 +299,9 @@ def _outcome(
     try:
         return future.result(), False
     except Exception as exc:  # noqa: BLE001 - every error becomes a row, never a crash
+        lost = executor.lost(exc)
+        if lost is not None:
+            raise ExecutorLost(lost) from exc
         if not executor.is_broken(exc):
             return failure_row(task, f"{type(exc).__name__}: {exc}"), False
         if task.attempt + 1 < max_attempts:
@@ -272,6 +334,9 @@ def _fill(
         try:
             future = executor.submit(worker, task)
         except Exception as exc:
+            lost = executor.lost(exc)
+            if lost is not None:
+                raise ExecutorLost(lost) from exc
             if not executor.is_broken(exc):
                 raise
             source.appendleft(task)  # the pool broke under us: resubmit after the restart

@@ -6,6 +6,9 @@ which the OS drops when the process dies, so a killed sweep never blocks its own
 :func:`check_folder` compares what the folder holds with this sweep: the same scenario digest
 and :data:`Layout` resume; anything else is refused unless ``force``, which clears it
 (:func:`clear_results`). :func:`remove_stale_temporaries` cleans up after a killed writer.
+While the sweep runs, :class:`FolderWatch` tells whether the folder is still the one it
+started in (not deleted or moved away, which a write would otherwise silently undo by creating a
+new, empty folder of the same name).
 
 The errors (:class:`SweepError` and its subclasses) name the folder and the fact; the command
 line adds the options that fix them.
@@ -88,8 +91,13 @@ class FolderLock:
         self._fd: int | None = None
 
     def acquire(self) -> FolderLock:
-        """Take the lock or raise :class:`FolderLockedError` naming the holder's pid."""
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        """Take the lock or raise :class:`FolderLockedError` naming the holder's pid.
+
+        The lock is held on a read-only descriptor (the pid is written through another one,
+        closed at once): a sweep keeps no file open for writing, so that the file system can
+        still be remounted read-only under it (the sweep then stops and says so).
+        """
+        fd = os.open(self.path, os.O_RDONLY | os.O_CREAT | os.O_CLOEXEC, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
@@ -102,8 +110,15 @@ class FolderLock:
                     f"{self.path.parent} is in use by another sensectl process{holder}"
                 ) from None
             raise
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        try:
+            pid = os.open(self.path, os.O_WRONLY | os.O_TRUNC | os.O_CLOEXEC)
+            try:
+                os.write(pid, f"{os.getpid()}\n".encode())
+            finally:
+                os.close(pid)
+        except BaseException:
+            os.close(fd)
+            raise
         self._fd = fd
         return self
 
@@ -120,6 +135,62 @@ class FolderLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+class FolderWatch:
+    """Whether a folder is still the one it was when the watch began: not deleted, not moved
+    away (:meth:`intact`).
+
+    The watch holds the folder open, so that its inode cannot be reused by a new folder of the
+    same name (a file system frees a deleted folder's inode only once nothing holds it).
+    """
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self._fd: int | None = os.open(self.root,
+                                       os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | os.O_CLOEXEC)
+
+    def intact(self) -> bool:
+        """The folder still exists under its name, and is the one watched."""
+        if self._fd is None:
+            return False
+        try:
+            own = os.fstat(self._fd)
+            now = os.stat(self.root)
+        except OSError:
+            return False
+        return own.st_nlink > 0 and (own.st_dev, own.st_ino) == (now.st_dev, now.st_ino)
+
+    def moved_to(self) -> Path | None:
+        """Where the watched folder is now if it was moved away (Linux tells it, through
+        ``/proc``), else ``None`` (deleted, or not known)."""
+        if self._fd is None:
+            return None
+        try:
+            if os.fstat(self._fd).st_nlink == 0:
+                return None  # deleted
+            where = Path(os.readlink(f"/proc/self/fd/{self._fd}"))
+        except OSError:
+            return None
+        return where if where.is_absolute() and where != self.root.absolute() else None
+
+    def deleted(self) -> bool:
+        """The watched folder was deleted (not merely moved)."""
+        try:
+            return self._fd is not None and os.fstat(self._fd).st_nlink == 0
+        except OSError:
+            return False
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> FolderWatch:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def check_folder(root: Path, digest: str, layout: Layout, *, force: bool) -> dict[str, Any] | None:
@@ -140,7 +211,9 @@ def check_folder(root: Path, digest: str, layout: Layout, *, force: bool) -> dic
     if not force:
         layouts = None
         if manifest is None:
-            what = "runs of an unknown scenario (no manifest.json)"
+            state = "damaged" if (root / results.MANIFEST).exists() else "missing"
+            what = (f"runs of an unknown scenario ({root / results.MANIFEST} is {state}, so "
+                    "which scenario they belong to cannot be checked)")
         elif manifest.get("digest") != digest:
             what = (f"results of a different scenario (digest {str(manifest.get('digest'))[:12]}, "
                     f"this one {digest[:12]})")

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -65,3 +67,32 @@ def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:
     path = tmp_path / f"{stem}.toml"
     path.write_text(tomli_w.dumps(data))
     return path
+
+
+class Tmpfs:
+    """Mounts small tmpfs file systems below ``base`` (root only) and unmounts them after."""
+
+    def __init__(self, base: Path) -> None:
+        self.base = base
+        self.mounted: list[Path] = []
+
+    def mount(self, options: str) -> Path:
+        if os.geteuid() != 0:
+            pytest.skip("mounting a tmpfs needs root (the injected variants cover the rest)")
+        path = self.base / f"fs{len(self.mounted)}"
+        path.mkdir()
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+        self.mounted.append(path)
+        return path
+
+    @staticmethod
+    def remount(path: Path, options: str) -> None:
+        subprocess.run(["mount", "-o", f"remount,{options}", str(path)], check=True)
+
+    def unmount_all(self) -> None:
+        for path in self.mounted:
+            subprocess.run(["umount", "-l", str(path)], capture_output=True)
+

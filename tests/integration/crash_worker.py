@@ -44,3 +44,45 @@ class CrashingWorker:
         if crash_requested(self.crash, task):
             os._exit(1)
         return run_task(task)
+
+
+@dataclass(frozen=True)
+class PacedWorker:
+    """:func:`~sensectl.sweep.run_task` after a ``pause`` (seconds): a sweep that cannot finish
+    between its first finished run and a signal the test sends right after it."""
+
+    pause: float
+
+    def __call__(self, task: Task) -> Outcome:
+        import time
+
+        time.sleep(self.pause)
+        return run_task(task)
+
+
+def half_sent_result(task: Task) -> Outcome:
+    """Write the first bytes of a result message into the pool's result pipe, then stall: the
+    state a worker terminated while it sends its result leaves behind (the pool's manager
+    thread waits in ``recv`` for the rest)."""
+    import multiprocessing
+    import struct
+    import time
+
+    result_queue = multiprocessing.current_process()._args[1]  # type: ignore[attr-defined]
+    os.write(result_queue._writer.fileno(), struct.pack("!i", 1 << 20) + b"partial")
+    time.sleep(600)
+    raise AssertionError("terminated before")
+
+
+# ``python crash_worker.py pause ARGS...``: the CLI (``sensectl ARGS...``) whose sweeps run
+# ``PacedWorker(pause)``; the interruption tests start it as a terminal would start the command.
+if __name__ == "__main__":  # pragma: no cover - run in a subprocess by the tests
+    import functools
+    import sys
+
+    import sensectl.sweep
+    from sensectl.cli import app
+
+    paced = PacedWorker(float(sys.argv[1]))
+    sensectl.sweep.run_sweep = functools.partial(sensectl.sweep.run_sweep, worker=paced)
+    app(sys.argv[2:], prog_name="sensectl")

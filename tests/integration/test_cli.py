@@ -128,8 +128,13 @@ def test_missing_or_broken_scenario_file(command: str, empty_cwd: Path, tmp_path
     (["run", QUICK, "--out", QUICK], f"--out: {QUICK} exists and is not a folder"),
     (["sweep", QUICK, "--out", QUICK / "sub"],
      f"--out: cannot create {QUICK / 'sub'}: {QUICK} is not a folder"),
+    (["sweep", QUICK, "--executor", "dask", "--scheduler", "nonsense"],
+     "--scheduler: not a Dask scheduler address: nonsense"),
+    (["sweep", QUICK, "--executor", "dask", "--connect-timeout", "0"],
+     "--connect-timeout: must be a positive number of seconds (got 0)"),
 ], ids=["jobs-0", "seeds-0", "seeds-negative", "scheduler-without-dask", "executor-unknown",
-        "planner-unknown", "seed-negative", "out-is-a-file", "out-below-a-file"])
+        "planner-unknown", "seed-negative", "out-is-a-file", "out-below-a-file",
+        "scheduler-address", "connect-timeout-0"])
 def test_bad_options_exit_2_before_anything_is_written(
     args: list[Any], fragment: str, empty_cwd: Path
 ) -> None:
@@ -137,6 +142,20 @@ def test_bad_options_exit_2_before_anything_is_written(
     assert result.exit_code == 2, result.output
     assert "Traceback" not in result.output
     assert fragment in result.stderr
+    assert list(empty_cwd.iterdir()) == []
+
+
+def test_the_dask_executor_without_dask_installed_says_what_to_install(
+    empty_cwd: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "distributed" else real(name, *a))
+    result = invoke("sweep", QUICK, "--executor", "dask")
+    assert_bad_input(result, "--executor dask needs Dask, which is not installed: "
+                             "pip install 'sensectl[dask]'")
     assert list(empty_cwd.iterdir()) == []
 
 

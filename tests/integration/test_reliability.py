@@ -4,7 +4,8 @@ Crashes are injected by a test worker (``crash_worker.CrashingWorker``) that the
 given instead of the production one: it ``os._exit(1)``s for the named tasks, which breaks the
 process pool exactly like an OOM kill; the rest of the command is the real one. Interruptions
 run the real CLI in a subprocess (its own session, so SIGINT reaches the parent and its workers
-like a terminal's Ctrl-C) and signal it once the first run is done.
+like a terminal's Ctrl-C), each run paced by a short sleep (``crash_worker.PacedWorker``) so
+that the sweep is still running when the test signals it right after the first finished run.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import crash_worker
 import pandas as pd
 import psutil
 import pytest
@@ -31,10 +33,13 @@ from crash_worker import CrashingWorker, crash_requested
 import sensectl.sweep
 from sensectl import results
 from sensectl.config import RunConfig
-from sensectl.sweep import FolderLock, Task, run_sweep
+from sensectl.sweep import FolderLock, ProcessExecutor, Task, run_sweep
 
 #: Generous bound [s] on waiting for a subprocess event on a loaded 2-core machine.
 PATIENCE = 120.0
+#: Sleep [s] before each run of an interrupted sweep: the 5 runs after the first take >= 2.5 s,
+#: far longer than the test needs to signal (a quick run itself takes 0.01-0.1 s).
+PACE = 0.5
 
 
 def sweep_args(out: Path, jobs: int = 2, scenario: Path = QUICK) -> list[str]:
@@ -155,9 +160,12 @@ def test_worker_crash_on_first_attempt_only_is_retried_successfully(
 
 
 def start_sweep(out: Path) -> subprocess.Popen[str]:
-    """The CLI in a subprocess (its own session: a process group like a terminal job)."""
+    """The CLI in a subprocess (its own session: a process group like a terminal job), its runs
+    paced (:class:`crash_worker.PacedWorker`) so that the sweep is still running when the test
+    signals it after the first finished run."""
+    paced = [sys.executable, str(Path(crash_worker.__file__)), str(PACE)]
     return subprocess.Popen(
-        [sys.executable, "-m", "sensectl.cli", *sweep_args(out, jobs=1)],
+        [*paced, *sweep_args(out, jobs=1)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
 
@@ -232,6 +240,23 @@ def test_ctrl_c_stops_cleanly_and_resumes(reference: pd.DataFrame, tmp_path: Pat
     assert json.loads((out / results.MANIFEST).read_text())["status"] == "interrupted"
     FolderLock(out).acquire().release()  # the lock was released
     resume_and_compare(out, reference)
+
+
+def test_stopping_a_pool_whose_worker_was_sending_a_result_leaves_no_thread_behind() -> None:
+    """A worker ended mid-message must not leave the pool's manager thread waiting for the rest:
+    the interpreter joins that thread at exit, so the CLI would hang after Ctrl-C."""
+    pool = ProcessExecutor(1)
+    future = pool.submit(crash_worker.half_sent_result,
+                         Task(planner="random", seed=0, config=RunConfig()))
+    manager, result_queue = pool._pool._executor_manager_thread, pool._pool._result_queue
+    assert manager is not None and result_queue is not None
+    wait_for(lambda: future.running(), "the task to start")
+    time.sleep(0.5)  # the partial message is written
+    try:
+        pool.close(cancel=True)
+        assert not manager.is_alive()
+    finally:  # leave no hung thread to the rest of the suite, whatever happened
+        result_queue._writer.close()
 
 
 # --- one writer per folder --------------------------------------------------------------------

@@ -264,6 +264,9 @@ class InlineExecutor:
     def is_broken(self, exc: BaseException) -> bool:
         return False
 
+    def lost(self, exc: BaseException) -> str | None:
+        return None
+
     def restart(self) -> None:
         pass
 
