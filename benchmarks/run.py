@@ -6,6 +6,7 @@ Plain Python, no timing assertions: it measures and prints. Usage (from the repo
     .venv/bin/python benchmarks/run.py --quick    # a small subset, under a minute
     .venv/bin/python benchmarks/run.py --json     # one flat JSON object on stdout instead
     .venv/bin/python benchmarks/run.py --rss      # also the parent's peak RSS of a long sweep
+    .venv/bin/python benchmarks/run.py --scale N  # only an N-run sweep: time, disk, RSS, fds
 
 Timings are wall-clock minima over repeated batches (the machine is shared; the minimum is the
 least disturbed measurement). See ``benchmarks/README.md`` for what each figure means.
@@ -393,6 +394,87 @@ def rss_figures(long_seeds: int) -> Figures:
             "sweep_peak_rss_runs": 3 * long_seeds}
 
 
+_SCALE_SNIPPET = """
+import json, os, resource, sys, tempfile, threading, time
+from pathlib import Path
+from sensectl.scenario import load_scenario
+from sensectl.sweep import SweepRequest, run_sweep
+n_seeds, record = int(sys.argv[1]), (None if sys.argv[2] == "default" else sys.argv[2])
+scenario = load_scenario(Path("scenarios") / "fig2.toml")
+fds, stop = [0], threading.Event()
+def watch():
+    while not stop.is_set():
+        fds[0] = max(fds[0], len(os.listdir("/proc/self/fd")))
+        stop.wait(0.2)
+thread = threading.Thread(target=watch, daemon=True)
+thread.start()
+with tempfile.TemporaryDirectory(dir=sys.argv[3]) as tmp:
+    t0 = time.perf_counter()
+    outcome = run_sweep(scenario, SweepRequest(out=Path(tmp) / "out", seeds=tuple(range(n_seeds)),
+                                               jobs=2, record=record, force=True))
+    wall = time.perf_counter() - t0
+    stop.set(); thread.join()
+    runs = sorted(p.parent for p in (Path(tmp) / "out" / "runs").rglob("summary.json"))
+    sizes = [sum(f.stat().st_size for f in run.iterdir()) for run in runs]
+    recorded = [(run / "recording.rrd").exists() for run in runs]
+    total = sum(f.stat().st_size for f in (Path(tmp) / "out").rglob("*") if f.is_file())
+print(json.dumps({"runs": len(runs), "ran": outcome.report.ran, "wall_s": wall,
+                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "max_open_fds": fds[0], "disk_bytes": total,
+                  "recorded_runs": sum(recorded),
+                  "recorded_run_bytes": [s for s, r in zip(sizes, recorded) if r],
+                  "unrecorded_run_bytes": [s for s, r in zip(sizes, recorded) if not r]}))
+"""
+
+#: The study the scale figures extrapolate to: 5 noise levels x 4 sensor models x 4 planners x
+#: 100 seeds; with the default ``first:3`` its 3 x 5 x 4 x 4 = 240 runs of seeds 0-2 are recorded.
+STUDY_RUNS, STUDY_RECORDED = 10_000, 240
+
+
+def _scale_sweep(n_seeds: int, record: str) -> dict[str, Any]:
+    """One Fig. 2 sweep of ``n_seeds`` x 3 planners on 2 workers in a fresh process."""
+    with tempfile.TemporaryDirectory(prefix="sensectl-scale-") as tmp:
+        proc = subprocess.run(
+            [sys.executable, "-c", _SCALE_SNIPPET, str(n_seeds), record, tmp], cwd=ROOT,
+            check=True, capture_output=True, text=True,
+        )
+    out: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    if out["ran"] != out["runs"]:
+        raise RuntimeError(f"scale sweep ran {out['ran']} of {out['runs']} runs")
+    return out
+
+
+def scale_figures(n_runs: int) -> Figures:
+    """``--scale N``: an N-run Fig. 2 sweep (N / 3 seeds x 3 planners, 2 workers) with the
+    default record choice and the same without recordings, and a 60-run one for the parent's
+    peak RSS: wall time, runs per second, disk per run and the 10,000-run extrapolation, the
+    parent's peak RSS and most open file descriptors."""
+    seeds = max(1, -(-n_runs // 3))
+    small = _scale_sweep(20, "default")
+    rec = _scale_sweep(seeds, "default")
+    plain = _scale_sweep(seeds, "none")
+    unrec = np.mean(rec["unrecorded_run_bytes"]) if rec["unrecorded_run_bytes"] else np.nan
+    recd = np.mean(rec["recorded_run_bytes"]) if rec["recorded_run_bytes"] else np.nan
+    study = (STUDY_RUNS - STUDY_RECORDED) * unrec + STUDY_RECORDED * recd
+    return {
+        "scale_runs": rec["runs"],
+        "scale_wall_s": rec["wall_s"],
+        "scale_runs_per_s": rec["runs"] / rec["wall_s"],
+        "scale_unrecorded_runs_per_s": plain["runs"] / plain["wall_s"],
+        "scale_throughput_ratio": (rec["runs"] / rec["wall_s"]) / (plain["runs"] / plain["wall_s"]),
+        "scale_recorded_runs": rec["recorded_runs"],
+        "scale_disk_mb": rec["disk_bytes"] / 1e6,
+        "scale_disk_kb_per_run": rec["disk_bytes"] / rec["runs"] / 1e3,
+        "scale_recorded_run_kb": recd / 1e3,
+        "scale_unrecorded_run_kb": unrec / 1e3,
+        "scale_study_10000_gb": study / 1e9,
+        "scale_peak_rss_mb": rec["peak_rss_mb"],
+        "scale_peak_rss_60_runs_mb": small["peak_rss_mb"],
+        "scale_max_open_fds": rec["max_open_fds"],
+        "scale_max_open_fds_60_runs": small["max_open_fds"],
+    }
+
+
 # --------------------------------------------------------------------------------------------
 # report
 # --------------------------------------------------------------------------------------------
@@ -405,6 +487,8 @@ _TARGETS = {
     "record_overhead_ratio": "<= 1.25",
     "fig2_sweep_s": "<= 20",
     "speedup_2_workers": ">= 1.8",
+    "scale_throughput_ratio": ">= 0.9",
+    "scale_study_10000_gb": "<= 2",
 }
 
 
@@ -435,9 +519,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="seeds of the worker-scaling sweeps (default 20, or 4 with --quick)")
     parser.add_argument("--no-jit", action="store_true",
                         help="skip the JIT compile/cache-load subprocesses")
+    parser.add_argument("--scale", type=int, default=None, metavar="N",
+                        help="only the scale figures: an N-run Fig. 2 sweep with the default "
+                             "record choice, and without recordings (see benchmarks/README.md)")
     args = parser.parse_args(argv)
 
     figures: Figures = machine()
+    if args.scale is not None:
+        figures.update(scale_figures(args.scale))
+        if args.json:
+            print(json.dumps(figures))
+        else:
+            print_table(figures)
+        return 0
     figures.update(kernel_figures(args.quick))
     figures.update(preplan_figures(args.quick))
     if not args.no_jit:

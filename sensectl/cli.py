@@ -128,8 +128,23 @@ OutOpt = Annotated[
     typer.Option("--out", "-o", help="Results folder [default: results/<scenario name>]."),
 ]
 RecordOpt = Annotated[
-    bool, typer.Option("--record/--no-record", help="Write recording.rrd / recording.mcap.")
+    str | None,
+    typer.Option("--record", metavar="all|first:K|none",
+                 help="Which runs write recording.rrd / recording.mcap: every run, every planner "
+                      "and grid point of the K lowest seed indices, or none (tables are always "
+                      "written) [default: the scenario's [simulation] record, first:3].",
+                 show_default=False),
 ]
+NoRecordOpt = Annotated[
+    bool, typer.Option("--no-record", help="No recordings: the same as --record none.")
+]
+
+
+def _record_choice(record: str | None, no_record: bool) -> str | None:
+    """``--record`` and its alias ``--no-record`` as one choice (``None``: the scenario's)."""
+    if no_record and record is not None and record.strip().lower() != "none":
+        _fail([f"--record: {record!r} contradicts --no-record (the same as --record none)"])
+    return "none" if no_record else record
 ForceOpt = Annotated[
     bool, typer.Option("--force", help="Replace results of another scenario in --out.")
 ]
@@ -346,7 +361,8 @@ def run(
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed index k (0-based).")] = 0,
     out: OutOpt = None,
-    record: RecordOpt = True,
+    record: RecordOpt = None,
+    no_record: NoRecordOpt = False,
     force: ForceOpt = False,
 ) -> None:
     """Run each planner once on the base scenario (one seed) and print a summary table."""
@@ -355,7 +371,7 @@ def run(
         {"seeds": "--seed"}, out=_default_out(sc, out), seeds=(seed,),
         planners=tuple(planner) if planner else None, use_grid=False,
         jobs=max(1, min(len(planner or sc.planners), os.cpu_count() or 1)),
-        record=record, force=force, command=tuple(sys.argv),
+        record=_record_choice(record, no_record), force=force, command=tuple(sys.argv),
     )
     if sc.grid_points():
         typer.echo("note: the [sweep] grid is ignored by `sensectl run` (the base scenario "
@@ -399,7 +415,8 @@ def sweep(
                           "and whenever they are lost."),
     ] = 10.0,
     out: OutOpt = None,
-    record: RecordOpt = True,
+    record: RecordOpt = None,
+    no_record: NoRecordOpt = False,
     force: ForceOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
@@ -413,8 +430,8 @@ def sweep(
     options = _options(
         out=_default_out(sc, out), seeds=tuple(range(max(n_seeds, 0))), use_grid=True,
         executor=executor, jobs=os.cpu_count() or 1 if jobs is None else jobs,
-        scheduler=scheduler, connect_timeout=connect_timeout, record=record, force=force,
-        command=tuple(sys.argv),
+        scheduler=scheduler, connect_timeout=connect_timeout,
+        record=_record_choice(record, no_record), force=force, command=tuple(sys.argv),
     )
     outcome = _execute(sc, options, label=f"sweep {sc.name}", quiet=quiet)
     _print_sweep_table(outcome)
@@ -512,23 +529,106 @@ def report(
 
 @app.command()
 def view(
-    run_dir: Annotated[Path, typer.Argument(help="A run folder (runs/.../seed-k).",
-                                            show_default=False)],
+    folder: Annotated[Path, typer.Argument(
+        help="A run folder (runs/.../seed-k), or a results folder: then every planner of "
+             "--seed side by side.", show_default=False)],
+    seed: Annotated[int | None, typer.Option(
+        "--seed", help="With a results folder: the seed index whose planners are shown side "
+                       "by side [default: 0].", show_default=False)] = None,
+    point: Annotated[str | None, typer.Option(
+        "--point", help="With a grid sweep's folder: the grid point (p000, p001, ...).",
+        show_default=False)] = None,
+    web: Annotated[bool, typer.Option(
+        "--web", help="Serve the recording to a browser (Rerun's web viewer) and print its "
+                      "URL, instead of opening a window; Ctrl-C stops.")] = False,
+    web_port: Annotated[int, typer.Option(
+        "--web-port", help="With --web: the web viewer's HTTP port (0: a free one).")] = 9090,
+    grpc_port: Annotated[int, typer.Option(
+        "--grpc-port", help="With --web: the port the recording is served on (0: a free "
+                            "one).")] = 9876,
 ) -> None:
-    """Open a run's recording in the Rerun viewer."""
-    if not run_dir.is_dir():
-        _fail(f"{run_dir}: no such run folder")
-    if not (run_dir / "recording.rrd").is_file():
-        _fail(f"{run_dir}: no recording.rrd (was it run with --no-record?)")
+    """Open a recording in the Rerun viewer: one run's, or every planner of one seed side by
+    side (drawn from the run folders' tables, cached in DIR/views/)."""
+    problems = [f"{option}: must be a port number 0-65535, not {port}"
+                for option, port in (("--web-port", web_port), ("--grpc-port", grpc_port))
+                if not 0 <= port <= 65535]
+    if problems:
+        _fail(problems)
+    if not folder.is_dir():
+        _fail(f"{folder}: no such run folder or results folder")
+    one_run = (folder / "recording.rrd").is_file() or (folder / "summary.json").is_file()
+    if one_run:
+        if seed is not None or point is not None:
+            option = "--seed" if seed is not None else "--point"
+            _fail(f"{option}: {folder} is one run's folder; give the results folder (the one "
+                  "holding runs/) to see every planner of a seed side by side")
+        if not (folder / "recording.rrd").is_file():
+            _fail(f"{folder}: no recording.rrd (was it run with --no-record?); "
+                  f"`sensectl view {folder.parents[1] if len(folder.parents) > 1 else folder} "
+                  "--seed K` draws the planners of a seed from their tables")
     from sensectl.recording.rerun import DamagedRecordingError, RecordingError
-    from sensectl.recording.rerun import view as open_viewer
 
     try:
-        open_viewer(run_dir)
+        if one_run:
+            _view_run(folder, web=web, web_port=web_port, grpc_port=grpc_port)
+        else:
+            _view_seed(folder, 0 if seed is None else seed, point, web=web, web_port=web_port,
+                       grpc_port=grpc_port)
     except DamagedRecordingError as exc:
         _fail(str(exc), exc=exc)
     except RecordingError as exc:
-        _fail(str(exc), code=1, exc=exc)
+        from sensectl.recording.combined import ViewError
+
+        _fail(str(exc), code=2 if isinstance(exc, ViewError) else 1, exc=exc)
+
+
+def _view_run(run_dir: Path, *, web: bool, web_port: int, grpc_port: int) -> None:
+    from sensectl.recording.rerun import view as open_viewer
+
+    if not web:
+        open_viewer(run_dir)
+        return
+    from sensectl.recording.combined import run_recording
+
+    _serve(run_recording(run_dir), None, web_port=web_port, grpc_port=grpc_port)
+
+
+def _view_seed(root: Path, seed: int, point: str | None, *, web: bool, web_port: int,
+               grpc_port: int) -> None:
+    from sensectl.recording.combined import combined_recording, spawn_viewer
+
+    combined = combined_recording(root, seed, point)
+    for note in combined.notes:
+        typer.echo(f"warning: {note}", err=True)
+    planners = ", ".join(run.planner for run in combined.runs.runs)
+    typer.echo(f"{'drew' if combined.built else 'cached'}: {combined.path} ({planners})",
+               err=True)
+    if web:
+        _serve(combined.path, combined.runs, web_port=web_port, grpc_port=grpc_port)
+    else:
+        spawn_viewer(combined.path)
+
+
+def _serve(path: Path, runs: Any, *, web_port: int, grpc_port: int) -> None:
+    """Serve ``path`` to browsers until Ctrl-C (or SIGTERM); the URL goes to stdout."""
+    import time
+
+    from sensectl.recording.combined import serve_web
+
+    viewer = serve_web(path, runs, web_port=web_port, grpc_port=grpc_port)
+    try:
+        typer.echo(viewer.url)
+        typer.echo(f"serving {path} to a browser: open the URL above (over SSH forward both "
+                   f"ports: ssh -L {viewer.web_port}:localhost:{viewer.web_port} "
+                   f"-L {viewer.grpc_port}:localhost:{viewer.grpc_port} HOST); Ctrl-C stops",
+                   err=True)
+        with _sigterm_as_interrupt():
+            while True:
+                time.sleep(3600)
+    except KeyboardInterrupt:
+        typer.echo("stopped serving", err=True)
+    finally:
+        viewer.close()
 
 
 if __name__ == "__main__":  # pragma: no cover - `python -m sensectl.cli`

@@ -18,7 +18,7 @@ from typing import Any
 from pydantic import ConfigDict, ValidationError, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
-from sensectl.config import PLANNER_NAMES
+from sensectl.config import PLANNER_NAMES, parse_record
 from sensectl.sweep import (
     FolderLockedError,
     FolderMismatchError,
@@ -86,6 +86,14 @@ class SweepOptions(SweepRequest):
                 f"(known: {', '.join(PLANNER_NAMES)})"
             )
         return tuple(dict.fromkeys(value))
+
+    @field_validator("record")
+    @classmethod
+    def _record_choice(cls, value: bool | str | None) -> bool | str | None:
+        if isinstance(value, str):
+            parse_record(value)  # ValueError: the accepted forms
+            return value.strip().lower()
+        return value
 
     @field_validator("jobs")
     @classmethod

@@ -18,6 +18,31 @@ PLANNER_NAMES = ("cre", "cg", "og", "random")
 SENSOR_MODELS = ("squared_range", "range", "bearing", "relative_bearing")
 #: The paper's three, what a scenario runs when it names none.
 DEFAULT_PLANNERS = ("cre", "og", "random")
+#: Which runs of a command write recordings (``[simulation] record``, ``--record``) when the
+#: scenario does not say: the first 3 seeds, every planner and grid point of them (a 10,000-run
+#: study of 100 seeds records 3 % of its runs; every run keeps its tables).
+DEFAULT_RECORD = "first:3"
+
+
+def parse_record(value: str) -> int | None:
+    """How many seeds a record choice records: ``"all"`` -> ``None`` (every seed), ``"none"``
+    -> 0, ``"first:K"`` -> K (the K lowest seed indices a command runs; K >= 0).
+
+    Raises
+    ------
+    ValueError
+        Any other text; the message lists the accepted forms.
+    """
+    text = value.strip().lower()
+    if text == "all":
+        return None
+    if text == "none":
+        return 0
+    head, sep, tail = text.partition(":")
+    if head == "first" and sep and tail.isdigit():
+        return int(tail)
+    raise ValueError(f"must be 'all', 'none' or 'first:K' with K a whole number >= 0 "
+                     f"(the K lowest seed indices are recorded), got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -105,6 +130,9 @@ class SimulationConfig:
     # how R and V are read: "intensity" (continuous time: a step of dt draws R/dt, V/dt) or
     # "per_step" (the covariances of one sample: the continuous model uses R dt and V dt)
     noise: Literal["intensity", "per_step"] = "intensity"
+    # which runs write recording.rrd / recording.mcap: "all", "none" or "first:K" (the K lowest
+    # seed indices); not a parameter of the run (no number depends on it, not in the digest)
+    record: str = DEFAULT_RECORD
 
 
 @dataclass(frozen=True)

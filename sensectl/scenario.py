@@ -55,6 +55,7 @@ from sensectl.config import (
     RunConfig,
     SensingConfig,
     SimulationConfig,
+    parse_record,
 )
 
 __all__ = [
@@ -578,6 +579,23 @@ class SimulationSection(BaseModel):
                     "V / dt; the only reading under which the EKF matches eq. 7 as dt -> 0) or "
                     "'per_step' (the covariances of one sample: a step draws R and V, and the "
                     "planner's continuous model uses R dt and V dt). The paper does not say.")
+    record: str = Field(
+        default=_DEFAULTS.simulation.record,
+        description="Which runs write recording.rrd and recording.mcap: 'all', 'none' or "
+                    "'first:K' (every planner and grid point of the K lowest seed indices a "
+                    "command runs; `sensectl run` runs one seed, so any K >= 1 records it). "
+                    "Every run keeps its tables. `--record` / `--no-record` override it. Not "
+                    "a parameter of the runs: it is left out of the scenario digest (a folder "
+                    "resumes under another choice) and cannot be swept.")
+
+    @field_validator("record")
+    @classmethod
+    def _check_record(cls, value: str) -> str:
+        try:
+            parse_record(value)
+        except ValueError as exc:
+            raise PydanticCustomError("bad_record", str(exc)) from None
+        return value.strip().lower()
 
 
 _SECTIONS: dict[str, type[BaseModel]] = {
@@ -610,7 +628,7 @@ def _copy_section(section: BaseModel, config_type: type[_C]) -> _C:
 
 
 #: Top-level fields a sweep may not vary: they name the run, its seeds and planners, or the grid.
-_UNSWEEPABLE = ("name", "seed", "seeds", "planners", "sweep")
+_UNSWEEPABLE = ("name", "seed", "seeds", "planners", "sweep", "simulation.record")
 
 
 def _scalar_adapters() -> tuple[dict[str, TypeAdapter[Any]], frozenset[str]]:
@@ -620,6 +638,8 @@ def _scalar_adapters() -> tuple[dict[str, TypeAdapter[Any]], frozenset[str]]:
     for section, model in _SECTIONS.items():
         for field_name, info in model.model_fields.items():
             path = f"{section}.{field_name}"
+            if path in _UNSWEEPABLE:
+                continue
             if get_origin(info.annotation) in (tuple, list):
                 lists.add(path)
             else:
@@ -725,7 +745,9 @@ class Scenario(BaseModel):
             adapter = _SCALAR_ADAPTERS.get(key)
             if adapter is None:
                 if key in _UNSWEEPABLE:
-                    reason = "cannot be swept (it names the run, its seeds or its planners)"
+                    reason = ("cannot be swept (it chooses what is recorded, not what is run)"
+                              if key == "simulation.record" else
+                              "cannot be swept (it names the run, its seeds or its planners)")
                 elif key in _LIST_PATHS:
                     reason = "is a list; only scalar parameters can be swept"
                 else:
@@ -828,13 +850,15 @@ class Scenario(BaseModel):
         return self.model_dump(mode="json")
 
     def digest(self) -> str:
-        """sha256 hex of the canonical JSON of :meth:`resolved` without ``seeds``/``planners``.
+        """sha256 hex of the canonical JSON of :meth:`resolved` without ``seeds``/``planners``
+        (and ``simulation.record``, which chooses what is written, not what is run).
 
         Keys are sorted, except the sweep's, whose order defines the grid (and so the point
         labels): it enters as a list of [key, values] pairs.
         """
         doc = self.resolved()
         del doc["seeds"], doc["planners"]
+        doc["simulation"].pop("record", None)  # what is recorded, not what is run
         doc["sweep"] = [[key, values] for key, values in doc["sweep"].items()]
         blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
                           allow_nan=False)

@@ -13,17 +13,18 @@ Entity paths
 ``map/paths/initial``             LineStrips2D, static: initial guess (before pre-planning)
 ``map/paths/preplanned``          LineStrips2D, static: path when the robot starts moving
 ``map/paths/final``               LineStrips2D, static: path at the end of the run
-``map/truth/trail``               LineStrips2D per step: true positions so far (decimated prefix
-                                  + the current position)
-``map/truth/pose``                Arrows2D per step: true position and heading
-``map/estimate/trail``            LineStrips2D per step: estimated positions so far
-``map/estimate/pose``             Arrows2D per step: estimated position and heading
-``map/estimate/covariance``       LineStrips2D per step: closed 3-sigma ellipse, P's position block
-``map/plan/spline``               LineStrips2D per shown plan row: the planned path, 100 samples
-                                  on [0, 1] (of rows at the same time only the last, the one the
-                                  viewer shows: pre-planning appears as the pre-planned path)
-``map/plan/control_points``       Points2D per shown plan row: its control points
-``map/plan/control_polygon``      LineStrips2D per shown plan row: the control polygon
+``map/truth/trail``               LineStrips2D per map frame: true positions so far (decimated
+                                  prefix + the current position)
+``map/truth/pose``                Arrows2D per map frame: true position and heading
+``map/estimate/trail``            LineStrips2D per map frame: estimated positions so far
+``map/estimate/pose``             Arrows2D per map frame: estimated position and heading
+``map/estimate/covariance``       LineStrips2D per map frame: closed 3-sigma ellipse, P's
+                                  position block
+``map/plan/spline``               LineStrips2D per map frame: the latest planned path at or before
+                                  it, 100 samples on [0, 1] (at t0 the last pre-planning row:
+                                  the pre-planned path)
+``map/plan/control_points``       Points2D per map frame: its control points
+``map/plan/control_polygon``      LineStrips2D per map frame: the control polygon
 ``plots/info_lambda_min/*``       Scalars: lambda_min of P^-1, ``consistent`` and ``filter`` per
                                   step, ``predicted`` (the planner's) per plan row
 ``plots/info_lambda_max/*``       Scalars: the same for lambda_max
@@ -33,6 +34,11 @@ Entity paths
                                   cost and predictions of ``random``, are left out)
 ``metadata``                      TextDocument, static: scenario, planner, seed, version, status
 ``__properties/sensectl``         recording property with the same key-value pairs
+
+Map frames are the steps at ``MAP_RATE`` Hz of simulation time, and the last step: what a
+viewer can show (a 2D view redraws far slower than 100 Hz of steps), at a fifth of the bytes of
+drawing every step and every planner update (``plan.parquet`` keeps every row). The plots
+keep every step and every plan row; the constant budget line is two rows (start and end).
 
 Colours come from :mod:`sensectl.palette`: the planner's own colour (the same as in the
 report's figures) for the plan, the reference paths, the planner's prediction and cost and the
@@ -89,6 +95,8 @@ TRAIL_VERTICES = 100
 #: reader that walks a chunk row by row) is quadratic in the rows of a chunk of list-valued
 #: components: 1600 ellipses in one chunk take 3 s to verify, in blocks of 200 rows 0.5 s.
 BLOCK_ROWS = 200
+#: Rate [Hz of simulation time] of the map frames (trails, ellipse, plan): see the docstring.
+MAP_RATE = 20.0
 #: Length [m] of the drawn heading arrows.
 ARROW_LENGTH = 0.5
 
@@ -320,32 +328,37 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
     # A plan row happens during the last step that started at or before it.
     step_of_row = np.clip(np.searchsorted(t, t_plan + 1e-12, side="right") - 1, 0, n - 1)
     per_update = _Timeline(rec, t_plan, step_of_row)
-    # The map shows, at any time, the latest plan row: of rows logged at the same time only the
-    # last is ever visible (the ~3000 pre-planning iterations at t0 show as the pre-planned
-    # path), so only those are drawn; the plots keep every row.
-    shown = last_of_equal_times(t_plan)
-    per_shown = _Timeline(rec, t_plan[shown], step_of_row[shown])
+    # The map at MAP_RATE (module docstring): each frame shows the latest plan row at or
+    # before its step (at t0 the last pre-planning row: the pre-planned path).
+    frames = map_frames(t)
+    per_frame = _Timeline(rec, t[frames], frames)
+    latest = np.searchsorted(t_plan, t[frames] + 1e-12, side="right") - 1
+    planned = latest >= 0
+    per_plan_frame = _Timeline(rec, t[frames[planned]], frames[planned])
 
     _log_metadata(rec, meta)
     _log_static_map(rec, result)
     plan_color = _plan_color(result)
 
-    # Poses and trails, per step.
+    # Poses and trails, per map frame.
     for who, color, xs, ys, th in (
         ("truth", _TRUTH, ts["x"], ts["y"], ts["theta"]),
         ("estimate", _ESTIMATE, ts["x_hat"], ts["y_hat"], ts["theta_hat"]),
     ):
         xy = np.column_stack([xs, ys])
         heading = ARROW_LENGTH * np.column_stack([np.cos(th), np.sin(th)])
-        per_step.send_arrows(f"map/{who}/pose", xy, heading)
+        per_frame.send_arrows(f"map/{who}/pose", xy[frames], heading[frames])
         rec.log(f"map/{who}/pose", rr.Arrows2D.from_fields(colors=color, radii=0.03), static=True)
-        per_step.send_strips(f"map/{who}/trail", *_trails(xy))
+        per_frame.send_strips(f"map/{who}/trail", *_trails(xy, frames))
         rec.log(
             f"map/{who}/trail", rr.LineStrips2D.from_fields(colors=color, radii=0.015), static=True
         )
 
-    ellipses = covariance_ellipses(ts["x_hat"], ts["y_hat"], ts["P_xx"], ts["P_xy"], ts["P_yy"])
-    per_step.send_strips("map/estimate/covariance", *_flat(ellipses))
+    ellipses = covariance_ellipses(
+        ts["x_hat"][frames], ts["y_hat"][frames], ts["P_xx"][frames], ts["P_xy"][frames],
+        ts["P_yy"][frames],
+    )
+    per_frame.send_strips("map/estimate/covariance", *_flat(ellipses))
     rec.log(
         "map/estimate/covariance",
         rr.LineStrips2D.from_fields(
@@ -356,18 +369,18 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
 
     # The plan, per planner update.
     n_ctrl = result.final_ctrl.shape[0]
-    ctrl = plan_control_points(plan, n_ctrl)[shown]  # (shown rows, N, 2)
-    per_shown.send_strips(
+    ctrl = plan_control_points(plan, n_ctrl)[latest[planned]]  # (frames with a plan, N, 2)
+    per_plan_frame.send_strips(
         "map/plan/spline", *_flat(sample_splines(result.knots, result.degree, ctrl))
     )
     rec.log("map/plan/spline", rr.LineStrips2D.from_fields(colors=plan_color, radii=0.02),
             static=True)
-    per_shown.send_points("map/plan/control_points", ctrl)
+    per_plan_frame.send_points("map/plan/control_points", ctrl)
     rec.log(
         "map/plan/control_points", rr.Points2D.from_fields(colors=plan_color, radii=0.08),
         static=True,
     )
-    per_shown.send_strips("map/plan/control_polygon", *_flat(ctrl))
+    per_plan_frame.send_strips("map/plan/control_polygon", *_flat(ctrl))
     rec.log(
         "map/plan/control_polygon",
         rr.LineStrips2D.from_fields(colors=(*plan_color, 110), radii=0.008),
@@ -376,6 +389,8 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
 
     # Time series (one list<f64> per row: cheap to read back, sent whole).
     err_theta = wrap_angle(ts["theta_hat"] - ts["theta"])
+    ends = np.unique([0, n - 1]) if n else np.zeros(0, dtype=np.int64)  # a constant: 2 rows
+    per_end = _Timeline(rec, t[ends], ends)
     series: list[tuple[str, str, tuple[int, int, int], Any, _Timeline]] = []
     for which in ("min", "max"):
         series += [
@@ -391,8 +406,8 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
         ("plots/error/y", "ŷ − y [m]", _ERR_Y, ts["y_hat"] - ts["y"], per_step),
         ("plots/error/theta", "θ̂ − θ [rad]", _ERR_THETA, err_theta, per_step),
         ("plots/energy/spent", "energy spent", plan_color, ts["energy"], per_step),
-        ("plots/energy/budget", "budget Ē", _GREY, np.full(n, float(result.energy_budget)),
-         per_step),
+        ("plots/energy/budget", "budget Ē", _GREY, np.full(len(ends), float(result.energy_budget)),
+         per_end),
     ]  # fmt: skip
     if _has_cost(result):
         series.append(("plots/planner/cost", "planner cost", plan_color, plan["cost"],
@@ -462,24 +477,48 @@ def last_of_equal_times(t: FloatArray) -> NDArray[np.int64]:
     return np.flatnonzero(np.append(t[1:] != t[:-1], True)).astype(np.int64)
 
 
-def _trails(xy: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
-    """Vertices of the trail at every step, flattened: row i is ``xy[0:i:d]`` then ``xy[i]``.
+def map_frames(t: FloatArray, rate: float = MAP_RATE) -> NDArray[np.int64]:
+    """Steps drawn on the map: every ``round(1 / (rate dt))``-th step from 0, and the last.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Step times [s] (the step dt is their median spacing).
+
+    Returns
+    -------
+    ndarray, shape (frames,)
+        Increasing step indices (empty when ``n == 0``).
+    """
+    n = len(t)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    dt = float(np.median(np.diff(t))) if n > 1 else 1.0
+    every = max(1, round(1.0 / (rate * dt))) if dt > 0 else 1
+    return np.unique(np.append(np.arange(0, n, every), n - 1)).astype(np.int64)
+
+
+def _trails(
+    xy: FloatArray, rows: NDArray[np.int64] | None = None
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Vertices of the trail at the steps ``rows`` (default: every step), flattened: the row of
+    step i is ``xy[0:i:d]`` then ``xy[i]``.
 
     ``d = ceil(n / TRAIL_VERTICES)``, so each row has at most ``TRAIL_VERTICES + 1`` vertices.
 
     Returns
     -------
     vertices : ndarray, shape (sum(lengths), 2)
-    lengths : ndarray, shape (n,)
+    lengths : ndarray, shape (len(rows),)
     """
     n = len(xy)
     d = max(1, -(-n // TRAIL_VERTICES))
-    rows = np.arange(n)
+    rows = np.arange(n) if rows is None else np.asarray(rows, dtype=np.int64)
     lengths = -(-rows // d) + 1  # ceil(i / d) decimated vertices, then the current one
     starts = np.cumsum(lengths) - lengths
-    row_of = np.repeat(rows, lengths)
-    pos = np.arange(int(lengths.sum())) - starts[row_of]
-    idx = np.where(pos == lengths[row_of] - 1, row_of, pos * d)
+    k = np.repeat(np.arange(len(rows)), lengths)  # the output row of each vertex
+    pos = np.arange(int(lengths.sum())) - starts[k]
+    idx = np.where(pos == lengths[k] - 1, rows[k], pos * d)
     return xy[idx], lengths.astype(np.int64)
 
 

@@ -52,7 +52,10 @@ class SweepRequest:
     one task per point of the scenario's ``[sweep]`` grid (else the base scenario only).
     ``executor``, ``jobs`` (>= 1), ``scheduler`` (a Dask scheduler address; ``"dask"`` only) :
     where the runs execute. ``connect_timeout`` (> 0) : seconds to wait for the scheduler and a
-    worker, at the start and whenever they are lost. ``record`` : write each run's recordings.
+    worker, at the start and whenever they are lost. ``record`` : which runs write recordings:
+    ``"all"``, ``"none"``, ``"first:K"`` (every planner and point of the K lowest seed indices
+    in ``seeds``), ``True`` / ``False`` (all / none), or ``None``: the scenario's
+    ``[simulation] record``.
     ``force`` : replace the results of another scenario or layout in ``out``. ``command`` : the
     command line, for the manifest.
     """
@@ -65,7 +68,7 @@ class SweepRequest:
     jobs: int = field(default_factory=_cpu_count)
     scheduler: str | None = None
     connect_timeout: float = CONNECT_TIMEOUT
-    record: bool = True
+    record: bool | str | None = None
     force: bool = False
     command: tuple[str, ...] = ()
 
@@ -122,6 +125,7 @@ def run_sweep(
     tasks = plan_tasks(scenario, planners, request.seeds, use_grid=request.use_grid)
     layout = layout_of(scenario, use_grid=request.use_grid)
     digest = scenario.digest()
+    record_choice, recorded = recorded_seeds(scenario, request)
     root = Path(request.out)
     progress = progress or SilentProgress()
     with contextlib.ExitStack() as stack:
@@ -148,7 +152,8 @@ def run_sweep(
                 "executor": request.executor,
                 "jobs": request.jobs,
                 "scheduler": request.scheduler,
-                "record": request.record,
+                "record": record_choice,
+                "recorded_seeds": sorted(recorded),
                 "force": request.force,
             },
             started=results.utc_now(),
@@ -162,12 +167,12 @@ def run_sweep(
         watch = stack.enter_context(FolderWatch(root))
         metadata = {"scenario": str(scenario.name), "digest": digest}
         try:
-            report = execute(tasks, root, make, record=request.record, metadata=metadata,
+            report = execute(tasks, root, make, record=recorded, metadata=metadata,
                              progress=progress, worker=worker)
             summary = results.rebuild_summary(root)
         except BaseException as exc:
             manifest.update(status="interrupted", finished=results.utc_now())
-            marked = _mark_interrupted(watch, manifest)
+            marked = _mark_interrupted(watch, manifest, lock)
             if isinstance(exc, SweepStopped):
                 exc.manifest_marked = marked
             elif isinstance(exc, OSError):  # rebuilding the summary table
@@ -189,6 +194,22 @@ def run_sweep(
                                write_fault(exc), report.total, report.total,
                                root / results.MANIFEST) from exc
     return SweepOutcome(root=root, report=report, summary=summary, tasks=tasks)
+
+
+def recorded_seeds(scenario: Scenario, request: SweepRequest) -> tuple[str, frozenset[int]]:
+    """The record choice in force (``"all"``, ``"none"`` or ``"first:K"``: the request's, else
+    the scenario's ``[simulation] record``) and the seed indices whose runs it records."""
+    from sensectl.config import parse_record
+
+    choice = request.record
+    if choice is None:
+        choice = scenario.simulation.record
+    elif isinstance(choice, bool):
+        choice = "all" if choice else "none"
+    choice = choice.strip().lower()
+    count = parse_record(choice)
+    seeds = sorted(request.seeds)
+    return choice, frozenset(seeds if count is None else seeds[:count])
 
 
 def _executor_factory(request: SweepRequest, tasks: Sequence[Task], root: Path,
@@ -219,19 +240,21 @@ def _executor_factory(request: SweepRequest, tasks: Sequence[Task], root: Path,
     return take
 
 
-def _mark_interrupted(watch: FolderWatch, manifest: dict[str, Any]) -> bool:
-    """Write the manifest marked ``interrupted`` (and rebuild ``summary.parquet``) if the folder
+def _mark_interrupted(watch: FolderWatch, manifest: dict[str, Any], lock: FolderLock) -> bool:
+    """Write the manifest marked ``interrupted`` (then rebuild ``summary.parquet``) if the folder
     is still the sweep's and takes writes; whether the manifest was written. A folder deleted or
-    moved away is not recreated."""
+    moved away is not recreated. On a full disk the lock's reserve is given back first, and the
+    manifest goes before the summary table (which any later command rebuilds)."""
     root = watch.root
     if not watch.intact():
         return False
-    with contextlib.suppress(Exception):
-        results.rebuild_summary(root)
+    lock.free_reserve()
     try:
         results.write_manifest(root, manifest)
     except Exception:  # noqa: BLE001 - the fault being reported matters more
         return False
+    with contextlib.suppress(Exception):
+        results.rebuild_summary(root)
     return True
 
 

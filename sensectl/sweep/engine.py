@@ -158,7 +158,7 @@ def execute(
     root: Path,
     make: Callable[[], Executor],
     *,
-    record: bool = True,
+    record: bool | frozenset[int] = True,
     metadata: dict[str, str] | None = None,
     progress: Progress | None = None,
     worker: Callable[[Task], Outcome] = run_task,
@@ -172,7 +172,8 @@ def execute(
     tasks : every task of the sweep; those with a ``summary.json`` below ``root`` are skipped.
     root : the results folder (locked by the caller).
     make : builds the executor, only when some task remains.
-    record : recordings (``sensectl.recording``) for each run, encoded by the workers
+    record : recordings (``sensectl.recording``) for each run (``True``), none (``False``), or
+        for the runs of these seed indices (a set), encoded by the workers
         (:func:`~sensectl.sweep.worker.record_in_worker`) and written here.
     metadata : string metadata for the recordings (scenario, digest, ...).
     progress : where to report; silent by default.
@@ -187,8 +188,10 @@ def execute(
     """
     progress = progress or SilentProgress()
     meta = metadata or {}
-    if record:
+    if record is True:
         worker = functools.partial(record_in_worker, worker, meta)
+    elif record:
+        worker = functools.partial(record_in_worker, worker, meta, seeds=frozenset(record))
     report = ExecutionReport(total=len(tasks))
     todo: deque[Task] = deque()
     for task in tasks:

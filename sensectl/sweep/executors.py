@@ -6,6 +6,11 @@ method chosen by :func:`default_start_method`); a worker that dies breaks the po
 engine then rebuilds (:meth:`Executor.restart`). Dask reschedules the task of a dead worker by
 itself. :func:`make_executor` builds either from the options of a sweep.
 
+Dask workers are warmed before the first task: :class:`DaskExecutor` registers
+:func:`warm_up_plugin` (a worker plugin, also on workers that join later), which imports
+:mod:`sensectl.warmup` on each worker: the compiled kernels are loaded from the worker's cache,
+or compiled once where the worker has none (a cluster node's first sweep), before any run.
+
 A Dask executor is the one that can be *lost* (:meth:`Executor.lost`): it connects within a
 deadline (:data:`CONNECT_TIMEOUT`, or the sweep's) and raises
 :class:`~sensectl.sweep.faults.SchedulerUnreachableError` when no scheduler with a worker
@@ -39,6 +44,8 @@ ExecutorKind = Literal["process", "dask"]
 #: Modules the fork server imports once, so that its forked workers start warm (the last one
 #: runs one tiny run per planner: compiled code loaded before any worker is forked).
 FORKSERVER_PRELOAD = forkserver.PRELOAD
+#: Name of the worker plugin that warms the compiled code of every Dask worker.
+WARM_UP_PLUGIN = "sensectl-warmup"
 #: Seconds to wait for a Dask scheduler and one of its workers, at the start and whenever the
 #: sweep loses them (the command line's ``--connect-timeout``).
 CONNECT_TIMEOUT = 10.0
@@ -203,6 +210,7 @@ class DaskExecutor:
                     silence_logs=logging.CRITICAL,  # deaths are reported per run instead
                 )
             self._client = dist.Client(self._cluster)
+        self.warm_up_s = _warm_up_workers(self._client)
         self._counter = 0
         self._workerless_since: float | None = None
 
@@ -266,6 +274,44 @@ class DaskExecutor:
             with contextlib.suppress(Exception):
                 self._cluster.close()
         self._logs.restore()
+
+
+def warm_up_plugin() -> Any:
+    """A ``distributed`` worker plugin (:data:`WARM_UP_PLUGIN`) whose set-up imports
+    :mod:`sensectl.warmup`, once per worker process: a worker started with
+    ``--preload sensectl.warmup``, or warmed by an earlier sweep, is not warmed again.
+
+    The set-up runs in the worker's event-loop thread and blocks it while it lasts (0.5-2 s
+    from the worker's compiled-kernel cache; 50-60 s for the first compile on this machine,
+    well within the scheduler's ``worker-ttl`` of 5 minutes): compiling in a thread beside the
+    running event loop took 40 % longer here (68 s against 48 s).
+    """
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class WarmUp(WorkerPlugin):
+        idempotent = True
+        name = WARM_UP_PLUGIN
+
+        def setup(self, worker: Any) -> None:
+            _import_warmup()
+
+    return WarmUp()
+
+
+def _import_warmup() -> None:
+    import importlib
+
+    importlib.import_module("sensectl.warmup")  # runs simulate.warm_up() once per process
+
+
+def _warm_up_workers(client: Any) -> float:
+    """Register :func:`warm_up_plugin` with ``client``'s scheduler: it returns once every
+    current worker is warm (later workers warm as they join). Seconds it took; a failure is
+    ignored (the first runs then warm the workers themselves)."""
+    start = time.monotonic()
+    with contextlib.suppress(Exception):
+        client.register_plugin(warm_up_plugin(), name=WARM_UP_PLUGIN)
+    return time.monotonic() - start
 
 
 def _reason(exc: BaseException) -> str:

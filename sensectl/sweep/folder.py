@@ -83,8 +83,18 @@ def check_output_dir(path: Path) -> list[str]:
     return []
 
 
+#: Bytes the lock file holds while a sweep runs, given back (:meth:`FolderLock.free_reserve`)
+#: when the disk fills up, so that the manifest can still be marked ``interrupted``.
+RESERVE = 256 * 1024
+
+
 class FolderLock:
-    """An exclusive, non-blocking ``fcntl.flock`` on ``DIR/.lock`` (dies with the process)."""
+    """An exclusive, non-blocking ``fcntl.flock`` on ``DIR/.lock`` (dies with the process).
+
+    While held, the file also keeps :data:`RESERVE` bytes of the disk (newlines after the
+    holder's pid): a write that fails on a full disk may free nothing (it fails at its first
+    page), and the manifest must still be written then.
+    """
 
     def __init__(self, root: Path) -> None:
         self.path = Path(root) / results.LOCK
@@ -113,7 +123,9 @@ class FolderLock:
         try:
             pid = os.open(self.path, os.O_WRONLY | os.O_TRUNC | os.O_CLOEXEC)
             try:
-                os.write(pid, f"{os.getpid()}\n".encode())
+                os.write(pid, self._pid_line())
+                with contextlib.suppress(OSError):  # a disk already full keeps no reserve
+                    os.write(pid, b"\n" * RESERVE)
             finally:
                 os.close(pid)
         except BaseException:
@@ -122,9 +134,22 @@ class FolderLock:
         self._fd = fd
         return self
 
+    @staticmethod
+    def _pid_line() -> bytes:
+        return f"{os.getpid()}\n".encode()
+
+    def free_reserve(self) -> None:
+        """Give the reserve back to the disk (the lock and the pid stay); never raises."""
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            os.truncate(self.path, len(self._pid_line()))
+
     def release(self) -> None:
-        """Drop the lock (the file stays: deleting lock files races with new holders)."""
+        """Drop the lock (the file stays, without the reserve: deleting lock files races with
+        new holders)."""
         if self._fd is not None:
+            self.free_reserve()
             with contextlib.suppress(OSError):
                 fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)

@@ -55,16 +55,18 @@ def single_threaded_blas() -> None:
 
 
 def record_in_worker(
-    worker: Callable[[Task], Outcome], metadata: dict[str, str], task: Task
+    worker: Callable[[Task], Outcome], metadata: dict[str, str], task: Task,
+    seeds: frozenset[int] | None = None,
 ) -> Outcome:
-    """Worker: ``worker(task)``, then the run's recordings encoded where it ran.
+    """Worker: ``worker(task)``, then the run's recordings encoded where it ran (only for the
+    seed indices ``seeds``, when given).
 
     Encoding (~0.06 s a run) then runs in parallel on the workers instead of one after another
     in the parent; the bytes travel back with the result, so workers on other machines (Dask)
     need no access to the results folder. A recorder failure becomes ``Recorded.warning``.
     """
     outcome = worker(task)
-    if not isinstance(outcome, RunResult):
+    if not isinstance(outcome, RunResult) or (seeds is not None and task.seed not in seeds):
         return outcome
     try:
         from sensectl.recording import encode_recordings

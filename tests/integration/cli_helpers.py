@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import socket
 import subprocess
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -55,6 +58,81 @@ def reference_dir(factory: pytest.TempPathFactory) -> Path:
                         "--no-record", "--quiet", "--out", str(out))
         assert result.exit_code == 0, result.output
     return out
+
+
+def assert_same_results(out: Path, reference: Path) -> None:
+    """The summary and every run's tables equal the reference sweep's, bit for bit (timing
+    columns aside)."""
+    pd.testing.assert_frame_equal(comparable(pd.read_parquet(out / results.SUMMARY)),
+                                  comparable(pd.read_parquet(reference / results.SUMMARY)))
+    runs = sorted(reference.glob("runs/*/*"))
+    assert runs
+    for run in runs:
+        for table in (results.TIMESERIES, results.PLAN):
+            pd.testing.assert_frame_equal(
+                pd.read_parquet(out / run.relative_to(reference) / table),
+                pd.read_parquet(run / table))
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+class DaskCluster:
+    """A ``dask scheduler`` and ``dask worker`` processes (one worker process of one thread
+    each) as subprocesses on 127.0.0.1, on a fixed port; their output goes to ``log``.
+
+    ``worker_env`` is added to the workers' environment (e.g. an empty ``NUMBA_CACHE_DIR``: a
+    worker on a machine without the compiled-kernel cache).
+    """
+
+    def __init__(self, log: Path, *, worker_env: dict[str, str] | None = None) -> None:
+        self.port = free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        self.log = log
+        self.worker_env = worker_env or {}
+        self.scheduler: subprocess.Popen[bytes] | None = None
+        self.workers: list[subprocess.Popen[bytes]] = []
+
+    def _start(self, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+        with open(self.log, "ab") as log:
+            return subprocess.Popen([str(Path(sys.executable).parent / "dask"), *args],
+                                    stdout=log, stderr=log, start_new_session=True,
+                                    env={**os.environ, **(env or {})})
+
+    def start(self, workers: int = 1) -> None:
+        self.scheduler = self._start("scheduler", "--host", "127.0.0.1", "--port",
+                                     str(self.port), "--no-dashboard")
+        for _ in range(workers):
+            self.start_worker()
+
+    def start_worker(self) -> None:
+        # the worker imports the tests' modules by name, as the sweep's own workers do
+        self.workers.append(self._start(
+            "worker", self.address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
+            "--no-dashboard", env=self.worker_env))
+
+    @staticmethod
+    def _kill(process: subprocess.Popen[bytes] | None) -> None:
+        if process is not None and process.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, 9)
+            process.wait(30)
+
+    def kill_scheduler(self) -> None:
+        self._kill(self.scheduler)
+
+    def kill_worker(self) -> None:
+        """Kill every worker."""
+        for worker in self.workers:
+            self._kill(worker)
+        self.workers = []
+
+    def stop(self) -> None:
+        self.kill_worker()
+        self.kill_scheduler()
 
 
 def derived(tmp_path: Path, stem: str, **changes: Any) -> Path:

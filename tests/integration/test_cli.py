@@ -270,3 +270,64 @@ def test_report_rejects_what_is_not_a_results_folder(tmp_path: Path) -> None:
     assert_bad_input(invoke("report", tmp_path / "nope"), "no such results folder")
     assert_bad_input(invoke("report", tmp_path), str(tmp_path))
     assert_bad_input(invoke("report", tmp_path, "--format", "pdf"), "--format")
+
+
+# --- what is recorded ---------------------------------------------------------------------------
+
+
+def _recorded(out: Path) -> dict[tuple[str, int], bool]:
+    """(planner, seed) -> whether the run folder holds both recordings (and every table)."""
+    found = {}
+    for summary in (out / "runs").rglob("summary.json"):
+        names = {p.name for p in summary.parent.iterdir()}
+        assert {"timeseries.parquet", "plan.parquet"} <= names  # tables for every run
+        both = {"recording.rrd", "recording.mcap"} <= names
+        assert both or not names & {"recording.rrd", "recording.mcap"}
+        found[(summary.parent.parent.name, int(summary.parent.name.removeprefix("seed-")))] = both
+    return found
+
+
+def test_sweep_records_the_first_seeds_as_the_scenario_says(tmp_path: Path) -> None:
+    """``[simulation] record = "first:1"``: every planner of seed 0 recorded, seeds 1-2 not;
+    the manifest names the choice and the recorded seeds; ``--record all`` overrides it."""
+    scenario = derived(tmp_path, "first1", **{"simulation.record": "first:1"})
+    out = tmp_path / "out"
+    result = invoke("sweep", scenario, "--seeds", "3", "--jobs", "2", "--quiet", "--out", out)
+    assert result.exit_code == 0, result.output
+    recorded = _recorded(out)
+    assert len(recorded) == 9
+    assert {key for key, rec in recorded.items() if rec} == {(p, 0) for p in ("cre", "og",
+                                                                             "random")}
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["invocation"]["record"] == "first:1"
+    assert manifest["invocation"]["recorded_seeds"] == [0]
+
+    out_all = tmp_path / "all"
+    result = invoke("run", scenario, "--planner", "random", "--seed", "2", "--record", "all",
+                    "--out", out_all)
+    assert result.exit_code == 0, result.output
+    assert _recorded(out_all) == {("random", 2): True}
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [(("--record", "first:x"), "--record: must be 'all', 'none' or 'first:K'"),
+     (("--record", "some"), "--record: must be"),
+     (("--record", "all", "--no-record"), "--record: 'all' contradicts --no-record")],
+    ids=["bad-k", "bad-word", "contradiction"],
+)
+def test_bad_record_choices_exit_2_and_write_nothing(
+    tmp_path: Path, args: tuple[str, ...], fragment: str
+) -> None:
+    out = tmp_path / "out"
+    lines = assert_bad_input(invoke("sweep", QUICK, "--seeds", "1", *args, "--out", out),
+                             fragment)
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert not out.exists()
+
+
+def test_a_bad_record_key_in_the_scenario_names_the_field(tmp_path: Path) -> None:
+    scenario = derived(tmp_path, "badrec", **{"simulation.record": "first:-2"})
+    out = tmp_path / "out"
+    lines = assert_bad_input(invoke("run", scenario, "--out", out), "simulation.record: must be")
+    assert len(lines) == 1 and not out.exists()

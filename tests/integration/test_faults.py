@@ -31,10 +31,20 @@ from typing import Any
 
 import pandas as pd
 import pytest
-from cli_helpers import QUICK, SEEDS, Tmpfs, comparable, invoke, reference_dir
+from cli_helpers import (
+    QUICK,
+    SEEDS,
+    DaskCluster,
+    Tmpfs,
+    assert_same_results,
+    free_port,
+    invoke,
+    reference_dir,
+)
 
 from sensectl import results
 from sensectl.sweep import CONNECT_TIMEOUT, engine
+from sensectl.sweep.folder import RESERVE
 
 #: Runs of a sweep of quick.toml with SEEDS seeds.
 TOTAL = 3 * SEEDS
@@ -80,17 +90,6 @@ def assert_nothing_partial(out: Path) -> None:
         assert results.run_problem(run) is None, results.run_problem(run)
 
 
-def assert_same_results(out: Path, reference: Path) -> None:
-    """The summary and every run's tables equal the uninterrupted sweep's."""
-    pd.testing.assert_frame_equal(comparable(pd.read_parquet(out / results.SUMMARY)),
-                                  comparable(pd.read_parquet(reference / results.SUMMARY)))
-    for run in sorted(reference.glob("runs/*/*")):
-        for table in (results.TIMESERIES, results.PLAN):
-            pd.testing.assert_frame_equal(
-                pd.read_parquet(out / run.relative_to(reference) / table),
-                pd.read_parquet(run / table))
-
-
 def manifest_status(out: Path) -> str:
     return str(json.loads((out / results.MANIFEST).read_text())["status"])
 
@@ -111,12 +110,6 @@ def after_runs(monkeypatch: pytest.MonkeyPatch, count: int, action: Callable[[],
 
 
 # --- the Dask scheduler -------------------------------------------------------------------------
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def test_an_unreachable_scheduler_exits_2_within_the_timeout_writing_nothing(
@@ -174,48 +167,6 @@ def test_a_peer_that_is_not_a_scheduler_is_given_up_within_the_timeout(tmp_path:
 
 def test_the_connect_timeout_default_is_the_engines() -> None:
     assert f"[default: {CONNECT_TIMEOUT:g}" in " ".join(invoke("sweep", "--help").stdout.split())
-
-
-class DaskCluster:
-    """A ``dask scheduler`` and one ``dask worker`` in subprocesses, on a fixed port."""
-
-    def __init__(self, log: Path) -> None:
-        self.port = free_port()
-        self.address = f"tcp://127.0.0.1:{self.port}"
-        self.log = log
-        self.scheduler: subprocess.Popen[bytes] | None = None
-        self.worker: subprocess.Popen[bytes] | None = None
-
-    def _start(self, *args: str) -> subprocess.Popen[bytes]:
-        with open(self.log, "ab") as log:
-            return subprocess.Popen([str(Path(sys.executable).parent / "dask"), *args],
-                                    stdout=log, stderr=log, start_new_session=True)
-
-    def start(self) -> None:
-        self.scheduler = self._start("scheduler", "--port", str(self.port), "--no-dashboard")
-        self.start_worker()
-
-    def start_worker(self) -> None:
-        # the worker imports the tests' modules by name, as the sweep's own workers do
-        self.worker = self._start("worker", self.address, "--nworkers", "1", "--nthreads", "1",
-                                  "--no-dashboard")
-
-    @staticmethod
-    def _kill(process: subprocess.Popen[bytes] | None) -> None:
-        if process is not None and process.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(process.pid, 9)
-            process.wait(30)
-
-    def kill_scheduler(self) -> None:
-        self._kill(self.scheduler)
-
-    def kill_worker(self) -> None:
-        self._kill(self.worker)
-
-    def stop(self) -> None:
-        self.kill_worker()
-        self.kill_scheduler()
 
 
 @pytest.fixture
@@ -278,14 +229,15 @@ def test_a_lost_scheduler_or_worker_keeps_the_finished_runs_and_resumes(
 
 
 def room_for(reference: Path, runs: float) -> int:
-    """KB of tmpfs that hold the folder's manifest and lock and ``runs`` of its runs (tmpfs
-    counts whole 4 KB pages per file and folder)."""
+    """KB of tmpfs that hold the folder's manifest, its lock with the lock's reserve and
+    ``runs`` of its runs (tmpfs counts whole 4 KB pages per file and folder)."""
     def pages(path: Path) -> int:
         return 4096 * max(1, -(-path.stat().st_size // 4096))
 
     per_run = sum(pages(p) for p in (reference / results.RUNS).rglob("*")) / TOTAL
     manifest = pages(reference / results.MANIFEST)
-    return int((2 * manifest + 3 * 4096 + runs * per_run) // 1024)  # a manifest being replaced
+    # a manifest being replaced, the lock's pid and reserve
+    return int((2 * manifest + 3 * 4096 + RESERVE + runs * per_run) // 1024)
 
 
 def inject_full_disk(monkeypatch: pytest.MonkeyPatch, out: Path, code: int,

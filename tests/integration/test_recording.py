@@ -302,22 +302,34 @@ def test_rrd_entities_timelines_and_values(run_dir: Path, result: RunResult) -> 
     cost = np.array(_column(data["/plots/planner/cost"], scalars))[:, 0]
     np.testing.assert_allclose(cost, plan["cost"], rtol=RTOL_F64)
     budget = np.array(_column(data["/plots/energy/budget"], scalars))[:, 0]
-    assert np.all(budget == result.energy_budget)
+    assert np.all(budget == result.energy_budget) and len(budget) == 2  # a constant: 2 rows
+    np.testing.assert_allclose(_time_ns(data["/plots/energy/budget"]), _ns(ts["t"][[0, -1]]),
+                               atol=ATOL_NS)
 
+    # The map at MAP_RATE: frames are every k-th step from 0, and the last, on both timelines.
+    from sensectl.recording.rerun import MAP_RATE, map_frames
+
+    frames = map_frames(ts["t"])
+    every = max(1, round(1.0 / (MAP_RATE * float(np.median(np.diff(ts["t"]))))))
+    assert frames.tolist() == sorted({*range(0, n, every), n - 1}) and len(frames) < n
+    assert _column(data["/map/truth/pose"], "step") == frames.tolist()
+    np.testing.assert_allclose(_time_ns(data["/map/truth/pose"]), _ns(ts["t"][frames]),
+                               atol=ATOL_NS)
     origins = np.array(_column(data["/map/truth/pose"], "Arrows2D:origins"))[:, 0, :]
     np.testing.assert_allclose(
-        origins, np.column_stack([ts["x"], ts["y"]]), rtol=RTOL_F32, atol=ATOL_F32
+        origins, np.column_stack([ts["x"], ts["y"]])[frames], rtol=RTOL_F32, atol=ATOL_F32
     )
     est = np.array(_column(data["/map/estimate/pose"], "Arrows2D:origins"))[:, 0, :]
     np.testing.assert_allclose(
-        est, np.column_stack([ts["x_hat"], ts["y_hat"]]), rtol=RTOL_F32, atol=ATOL_F32
+        est, np.column_stack([ts["x_hat"], ts["y_hat"]])[frames], rtol=RTOL_F32, atol=ATOL_F32
     )
 
     # Every trail ends at the current position and starts at the first one.
     trails = _column(data["/map/truth/trail"], "LineStrips2D:strips")
-    assert len(trails) == n
-    for i in (0, 1, n // 2, n - 1):
-        strip = np.array(trails[i][0])
+    assert len(trails) == len(frames)
+    for k in (0, 1, len(frames) // 2, len(frames) - 1):
+        i = frames[k]
+        strip = np.array(trails[k][0])
         np.testing.assert_allclose(
             strip[-1], [ts["x"][i], ts["y"][i]], rtol=RTOL_F32, atol=ATOL_F32
         )
@@ -326,24 +338,24 @@ def test_rrd_entities_timelines_and_values(run_dir: Path, result: RunResult) -> 
 
     # Ellipses: closed, and on the 3-sigma level set of the position covariance.
     ellipses = _column(data["/map/estimate/covariance"], "LineStrips2D:strips")
-    assert len(ellipses) == n
-    for i in (0, n // 3, n - 1):
-        pts = np.array(ellipses[i][0], dtype=np.float64)
+    assert len(ellipses) == len(frames)
+    for k in (0, len(frames) // 3, len(frames) - 1):
+        i = frames[k]
+        pts = np.array(ellipses[k][0], dtype=np.float64)
         np.testing.assert_allclose(pts[0], pts[-1], atol=ATOL_F32)
         cov = np.array([[ts["P_xx"][i], ts["P_xy"][i]], [ts["P_xy"][i], ts["P_yy"][i]]])
         d = pts - [ts["x_hat"][i], ts["y_hat"][i]]
         m2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d)
         np.testing.assert_allclose(m2, 9.0, rtol=1e-4)  # float32 vertices
 
-    # Plan: one spline per shown plan row (of rows at one time, the last: the pre-planning rows
-    # at t0 collapse to the pre-planned path) on the sim_time of the row, on the B-spline of its
-    # control points.
-    shown = np.flatnonzero(np.append(plan["t"][1:] != plan["t"][:-1], True))
-    assert len(shown) == len(np.unique(plan["t"])) < rows
+    # Plan: one spline per map frame, of the latest plan row at or before it (at t0 the last
+    # pre-planning row: the pre-planned path), on the B-spline of its control points.
+    shown = np.searchsorted(plan["t"], ts["t"][frames] + 1e-12, side="right") - 1
+    assert shown[0] == int(np.sum(plan["t"] == 0.0)) - 1 and len(shown) < rows
     splines = _column(data["/map/plan/spline"], "LineStrips2D:strips")
     assert len(splines) == len(shown)
     np.testing.assert_allclose(
-        _time_ns(data["/map/plan/spline"]), _ns(plan["t"][shown]), atol=ATOL_NS
+        _time_ns(data["/map/plan/spline"]), _ns(ts["t"][frames]), atol=ATOL_NS
     )
     n_ctrl = result.final_ctrl.shape[0]
     for k in (0, len(shown) // 2, len(shown) - 1):
@@ -751,8 +763,10 @@ def test_real_run_round_trips(tmp_path: Path) -> None:
     np.testing.assert_allclose(t_ns, _ns(ts["t"]), atol=ATOL_NS, rtol=0)
     lam = np.array(_column(data["/plots/info_lambda_min/consistent"], "Scalars:scalars"))[:, 0]
     np.testing.assert_allclose(lam, ts["info_lambda_min"], rtol=RTOL_F64)
-    shown_rows = len(np.unique(res.plan["t"]))  # pre-planning drawn as its last row
-    assert len(_column(data["/map/plan/spline"], "LineStrips2D:strips")) == shown_rows
+    from sensectl.recording.rerun import map_frames
+
+    frames = len(map_frames(ts["t"]))  # the map at MAP_RATE, a plan on every frame
+    assert len(_column(data["/map/plan/spline"], "LineStrips2D:strips")) == frames
 
     summary, messages, metadata = _read_mcap(tmp_path / "recording.mcap")
     assert summary.statistics.message_start_time == int(_ns(ts["t"][0]))
@@ -783,8 +797,10 @@ def test_degenerate_runs_still_record(tmp_path: Path, n_steps: int) -> None:
     data = _read_rrd(tmp_path / "recording.rrd")
     assert "/map/markers" in data
     assert not any("sim_time" in b.column_names for b in data["/map/plan/spline"])
+    from sensectl.recording.rerun import map_frames
+
     poses = [b for b in data["/map/truth/pose"] if "sim_time" in b.column_names]
-    assert sum(b.num_rows for b in poses) == n_steps
+    assert sum(b.num_rows for b in poses) == len(map_frames(ts["t"]))  # the first, the last
     _, messages, metadata = _read_mcap(tmp_path / "recording.mcap")
     assert len(messages.get("/truth/pose", [])) == n_steps
     assert len(messages.get("/metrics", [])) == n_steps

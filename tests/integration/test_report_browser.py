@@ -12,7 +12,6 @@ from __future__ import annotations
 import html
 import json
 import re
-import shutil
 import subprocess
 import tempfile
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+from chromium import BASE_FLAGS, chromium, needs_chromium
 from test_report import write_results
 
 from sensectl.report import build_report, figures, render
@@ -34,8 +34,6 @@ LAYOUT_SLACK_PX = 1
 BROWSER_TIMEOUT_S = 90
 #: Five planners: three registered, the announced ``cg``, and one unknown name.
 PLANNERS = ("cre", "og", "random", "cg", "og_vaware")
-#: Executable names of Chromium (Debian: chromium).
-CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 
 _PROBE = """<script>
 window.addEventListener("load", () => {
@@ -62,11 +60,6 @@ window.addEventListener("load", () => {
 </script>""".replace("SLACK", str(LAYOUT_SLACK_PX))
 
 
-def chromium() -> str | None:
-    """Path of a Chromium (or Chrome) executable, or None."""
-    return next((path for name in CHROMIUM_NAMES if (path := shutil.which(name))), None)
-
-
 def layout(page: Path, width: int = WINDOW_WIDTH) -> dict[str, Any]:
     """Open ``page`` (an HTML file) in headless Chromium at ``width`` px; return the probe's
     measurements (see :data:`_PROBE`)."""
@@ -77,21 +70,13 @@ def layout(page: Path, width: int = WINDOW_WIDTH) -> dict[str, Any]:
         probe.write_text(page.read_text(encoding="utf-8").replace("</body>", _PROBE + "</body>"),
                          encoding="utf-8")
         run = subprocess.run(
-            [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-             "--no-first-run", "--disable-background-networking", "--disable-component-update",
-             "--disable-sync", f"--user-data-dir={Path(tmp) / 'profile'}",
+            [exe, *BASE_FLAGS, "--disable-gpu", f"--user-data-dir={Path(tmp) / 'profile'}",
              f"--window-size={width},1000", "--virtual-time-budget=10000", "--dump-dom",
              probe.as_uri()],
             capture_output=True, text=True, timeout=BROWSER_TIMEOUT_S, check=False)
     found = re.search(r'<pre id="sensectl-layout">(.*?)</pre>', run.stdout, re.S)
     assert found, f"the probe did not run (exit {run.returncode}): {run.stderr[-2000:]}"
     return dict(json.loads(html.unescape(found.group(1))))
-
-
-needs_chromium = pytest.mark.skipif(
-    chromium() is None,
-    reason=f"no Chromium ({', '.join(CHROMIUM_NAMES)}) on PATH: apt-get install chromium "
-           "(.ci/run installs it)")
 
 
 #: Grid points of the wide report (two: every table of a grid, fewer figures to draw).

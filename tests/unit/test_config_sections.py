@@ -71,8 +71,10 @@ def _another_value(value: object, annotation: object, factor: float) -> object:
         return value * factor if value else 0.25
     if isinstance(value, tuple):
         return [_another_value(v, None, factor) for v in value]
-    if isinstance(value, str):  # a Literal choice: another of its options
+    if isinstance(value, str) and typing.get_args(annotation):  # a Literal: another option
         return next(c for c in typing.get_args(annotation) if c != value)
+    if isinstance(value, str):  # a free-form choice (simulation.record)
+        return "none" if value != "none" else "all"
     raise AssertionError(f"no other value for {value!r}")
 
 

@@ -158,3 +158,15 @@ def test_a_folder_deleted_moved_or_made_again_is_not_the_watched_one(tmp_path: P
         assert not watch.intact() and not watch.deleted()
         if Path("/proc/self/fd").is_dir():
             assert watch.moved_to() == tmp_path / "moved"
+
+
+def test_the_lock_keeps_a_reserve_while_held_and_gives_it_back(tmp_path: Path) -> None:
+    from sensectl.sweep.folder import RESERVE, FolderLock
+
+    lock = FolderLock(tmp_path).acquire()
+    path = tmp_path / results.LOCK
+    assert path.stat().st_size >= RESERVE
+    lock.free_reserve()  # what a sweep stopped by a full disk does before marking the manifest
+    assert int(path.read_text()) == os.getpid()
+    lock.release()
+    assert path.stat().st_size < 32
