@@ -70,7 +70,8 @@ def _choose_jit_cache() -> tuple[Path, str | None]:
         atexit.register(shutil.rmtree, chosen, ignore_errors=True)
         problem = (
             f"cannot write the compiled-kernel cache {intended} ({problem}): compiling the "
-            "kernels for this command only (25-40 s at each start); set NUMBA_CACHE_DIR to a "
+            "kernels for this command only (about a minute at each start); set NUMBA_CACHE_DIR "
+            "to a "
             "writable folder to keep them"
         )
     os.environ["NUMBA_CACHE_DIR"] = str(chosen)

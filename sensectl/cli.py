@@ -589,8 +589,10 @@ def _view_run(run_dir: Path, *, web: bool, web_port: int, grpc_port: int) -> Non
         open_viewer(run_dir)
         return
     from sensectl.recording.combined import run_recording
+    from sensectl.recording.rerun import folder_blueprint
 
-    _serve(run_recording(run_dir), None, web_port=web_port, grpc_port=grpc_port)
+    _serve(run_recording(run_dir), None, web_port=web_port, grpc_port=grpc_port,
+           layout=folder_blueprint(run_dir))
 
 
 def _view_seed(root: Path, seed: int, point: str | None, *, web: bool, web_port: int,
@@ -609,13 +611,13 @@ def _view_seed(root: Path, seed: int, point: str | None, *, web: bool, web_port:
         spawn_viewer(combined.path)
 
 
-def _serve(path: Path, runs: Any, *, web_port: int, grpc_port: int) -> None:
+def _serve(path: Path, runs: Any, *, web_port: int, grpc_port: int, layout: Any = None) -> None:
     """Serve ``path`` to browsers until Ctrl-C (or SIGTERM); the URL goes to stdout."""
     import time
 
     from sensectl.recording.combined import serve_web
 
-    viewer = serve_web(path, runs, web_port=web_port, grpc_port=grpc_port)
+    viewer = serve_web(path, runs, web_port=web_port, grpc_port=grpc_port, layout=layout)
     try:
         typer.echo(viewer.url)
         typer.echo(f"serving {path} to a browser: open the URL above (over SSH forward both "

@@ -612,12 +612,14 @@ class WebViewer:
 
 
 def serve_web(path: Path, runs: SeedRuns | None = None, *, web_port: int = 9090,
-              grpc_port: int = 9876, host: str = "localhost") -> WebViewer:
+              grpc_port: int = 9876, host: str = "localhost",
+              layout: rrb.Blueprint | None = None) -> WebViewer:
     """Serve the recording ``path`` to browsers: Rerun's web viewer over HTTP on ``web_port``
     and the recording over gRPC on ``grpc_port`` (``rr.serve_grpc`` + ``rr.serve_web_viewer``;
     0 picks a free port). Returns at once; the servers run while this process does.
 
-    ``runs`` gives the blueprint (the layout); without it the viewer's default layout is used.
+    ``runs`` gives the blueprint (the layout); without it ``layout`` does (one run's:
+    :func:`sensectl.recording.rerun.folder_blueprint`), else the viewer's default layout.
     ``host`` is the name put into the printed URL (the servers listen on every interface).
 
     Raises
@@ -637,7 +639,7 @@ def serve_web(path: Path, runs: SeedRuns | None = None, *, web_port: int = 9090,
                              recording_id=_recording_id(runs) if runs else None)
     try:
         grpc_url = rec.serve_grpc(grpc_port=grpc_port,
-                                  default_blueprint=blueprint(runs) if runs else None)
+                                  default_blueprint=blueprint(runs) if runs else layout)
         rec.send_chunks(RrdReader(path).stream())
         rec.flush()
         rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)

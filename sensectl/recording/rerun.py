@@ -1,4 +1,4 @@
-"""Rerun adapter (rerun-sdk 0.41): one run -> ``recording.rrd`` with its blueprint.
+"""Rerun adapter (rerun-sdk 0.46): one run -> ``recording.rrd`` with its blueprint.
 
 The only module of sensectl that imports ``rerun``. One explicit
 ``rr.RecordingStream(application_id="sensectl", recording_id=...)`` per file, never ``rr.init``
@@ -83,7 +83,7 @@ from sensectl.recording import (
 )
 from sensectl.runresult import RunResult
 
-__all__ = ["RecordingError", "blueprint", "view", "write_rrd"]
+__all__ = ["RecordingError", "blueprint", "folder_blueprint", "layout", "view", "write_rrd"]
 
 FloatArray = NDArray[np.float64]
 
@@ -238,23 +238,42 @@ def _rerun_executable() -> str:
 
 def blueprint(result: RunResult) -> rrb.Blueprint:
     """The layout the file opens with: the map beside a column of time-series plots."""
-    x_range, y_range = _map_bounds(result)
+    x_range, (y_lo, y_hi) = _map_bounds(result)
+    bounds = rrb.VisualBounds2D(x_range=x_range, y_range=(-y_hi, -y_lo))  # mirrored: y up
+    return layout(bounds, has_cost=_has_cost(result))
+
+
+def folder_blueprint(run_dir: Path) -> rrb.Blueprint:
+    """:func:`blueprint` for a run folder's ``recording.rrd`` without the run in memory (when it
+    is served to a browser): the map fits itself to what is drawn; the planner-cost plot when
+    ``plan.parquet`` has a finite cost."""
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    from sensectl import results
+
+    has_cost = False
+    with contextlib.suppress(Exception):
+        cost = pq.read_table(Path(run_dir) / results.PLAN, columns=["cost"])["cost"]
+        has_cost = bool(pc.any(pc.is_finite(cost)).as_py())
+    return layout(None, has_cost=has_cost)
+
+
+def layout(bounds: rrb.VisualBounds2D | None, *, has_cost: bool) -> rrb.Blueprint:
+    """The map (``bounds``, or fitted by the viewer) and the run's metadata beside a column of
+    time-series plots (the planner's cost when ``has_cost``)."""
     plots = [
         rrb.TimeSeriesView(origin="plots/info_lambda_min", name="λ_min(P⁻¹): information"),
         rrb.TimeSeriesView(origin="plots/info_lambda_max", name="λ_max(P⁻¹)"),
         rrb.TimeSeriesView(origin="plots/error", name="estimation error (estimate - truth)"),
         rrb.TimeSeriesView(origin="plots/energy", name="energy"),
     ]
-    if _has_cost(result):
+    if has_cost:
         plots.append(rrb.TimeSeriesView(origin="plots/planner", name="planner cost"))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(
-                    origin="map",
-                    name="map",
-                    visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range),
-                ),
+                rrb.Spatial2DView(origin="map", name="map", visual_bounds=bounds),
                 rrb.TextDocumentView(origin="metadata", name="run"),
                 row_shares=[6, 1],
             ),
@@ -438,7 +457,14 @@ def _log_metadata(rec: rr.RecordingStream, meta: Mapping[str, str]) -> None:
     )
 
 
+#: The map's top-level entities. Rerun's 2D views draw y downwards (image coordinates): each is
+#: mirrored so that y points up, as in the report's figures (hovered values stay the true ones).
+MAP_PARTS = ("map/markers", "map/paths", "map/truth", "map/estimate", "map/plan")
+
+
 def _log_static_map(rec: rr.RecordingStream, result: RunResult) -> None:
+    for part in MAP_PARTS:
+        rec.log(part, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
     markers = np.asarray(result.markers, dtype=np.float64).reshape(-1, 2)
     rec.log(
         "map/markers",
