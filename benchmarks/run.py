@@ -527,11 +527,18 @@ def main(argv: list[str] | None = None) -> int:
     figures: Figures = machine()
     if args.scale is not None:
         figures.update(scale_figures(args.scale))
-        if args.json:
-            print(json.dumps(figures))
-        else:
-            print_table(figures)
-        return 0
+    else:
+        figures.update(all_figures(args))
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        print_table(figures)
+    return 0
+
+
+def all_figures(args: argparse.Namespace) -> Figures:
+    """Every figure but the scale ones, as the options ask."""
+    figures: Figures = {}
     figures.update(kernel_figures(args.quick))
     figures.update(preplan_figures(args.quick))
     if not args.no_jit:
@@ -547,11 +554,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     if args.rss:
         figures.update(rss_figures(args.rss_seeds))
-    if args.json:
-        print(json.dumps(figures))
-    else:
-        print_table(figures)
-    return 0
+    return figures
 
 
 if __name__ == "__main__":

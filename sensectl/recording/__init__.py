@@ -37,6 +37,7 @@ __all__ = [
     "RecordingError",
     "atomic_output",
     "covariance_ellipses",
+    "map_ranges",
     "plan_control_points",
     "recording_id",
     "recording_metadata",
@@ -228,3 +229,17 @@ def sample_splines(
         np.linspace(0.0, 1.0, n_samples)
     )  # (n_samples, N)
     return np.asarray(basis @ ctrl, dtype=np.float64)
+
+
+def map_ranges(points: list[FloatArray]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The map view's (x, y) ranges: the box of the finite ``points`` (each shape (n, 2)) with a
+    10 % margin (half-widths at least 1 m), its y range negated for a map mirrored to draw y up
+    (Rerun's 2D views draw y downwards); (-1, 1) on both axes when no point is finite."""
+    allp = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in points])
+    allp = allp[np.isfinite(allp).all(axis=1)]
+    if len(allp) == 0:
+        return (-1.0, 1.0), (-1.0, 1.0)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    centre, half = (lo + hi) / 2.0, np.maximum((hi - lo) / 2.0 * 1.1, 1.0)
+    return ((float(centre[0] - half[0]), float(centre[0] + half[0])),
+            (float(-centre[1] - half[1]), float(-centre[1] + half[1])))

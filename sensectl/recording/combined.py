@@ -60,11 +60,13 @@ from sensectl.recording import (
     RecordingError,
     atomic_output,
     covariance_ellipses,
+    map_ranges,
     plan_control_points,
     sample_splines,
     time_ns,
     wrap_angle,
 )
+from sensectl.recording.rerun import DamagedRecordingError, _rrd_problem, mirror_map
 
 __all__ = [
     "DISPLAY_PERIOD",
@@ -385,8 +387,7 @@ def _log(rec: rr.RecordingStream, runs: SeedRuns) -> None:
         planners=",".join(r.planner for r in runs.runs), version=__version__))
     # Rerun's 2D views draw y downwards (image coordinates): each part of the map is mirrored
     # so that y points up, as in the report's figures (the hovered values stay the true ones).
-    for part in ("map/markers", *(f"map/{run.planner}" for run in runs.runs)):
-        rec.log(part, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+    mirror_map(rec, ("map/markers", *(f"map/{run.planner}" for run in runs.runs)))
     rec.log("map/markers", rr.Points2D(
         runs.markers, radii=0.15, colors=palette.RECORDING_MARKER,
         labels=[f"m{i + 1}" for i in range(len(runs.markers))]), static=True)
@@ -488,26 +489,19 @@ def _runs_table(runs: SeedRuns) -> str:
 
 
 def _bounds(runs: SeedRuns) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Axis ranges covering the markers, every trajectory and every plan, with a margin."""
+    """The map's ranges (:func:`~sensectl.recording.map_ranges`, y mirrored) covering the
+    markers, every trajectory and every plan."""
     pts = [runs.markers]
     for run in runs.runs:
         pts.append(np.column_stack([run.timeseries["x"], run.timeseries["y"]]))
         if len(run.ctrl):
             pts += [run.ctrl[0], run.ctrl[-1]]
-    allp = np.concatenate(pts)
-    allp = allp[np.isfinite(allp).all(axis=1)]
-    if len(allp) == 0:
-        return (-1.0, 1.0), (-1.0, 1.0)
-    lo, hi = allp.min(axis=0), allp.max(axis=0)
-    centre, half = (lo + hi) / 2.0, np.maximum((hi - lo) / 2.0 * 1.1, 1.0)
-    return ((float(centre[0] - half[0]), float(centre[0] + half[0])),
-            (float(centre[1] - half[1]), float(centre[1] + half[1])))
+    return map_ranges(pts)
 
 
 def blueprint(runs: SeedRuns) -> rrb.Blueprint:
     """The map of every planner beside a column of plots that overlay them."""
-    x_range, (y_lo, y_hi) = _bounds(runs)
-    y_range = (-y_hi, -y_lo)  # the map is mirrored (y up)
+    x_range, y_range = _bounds(runs)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -543,11 +537,8 @@ def run_recording(run_dir: Path) -> Path:
         It does not read back (truncated, or not a Rerun file); the message says how to write
         it again.
     """
-    from sensectl.recording.rerun import DamagedRecordingError
-    from sensectl.recording.rerun import _rrd_problem as rrd_problem
-
     path = Path(run_dir) / RRD_NAME
-    problem = rrd_problem(path)
+    problem = _rrd_problem(path)
     if problem is not None:
         raise DamagedRecordingError(
             f"{path} is damaged ({problem}); to write it again, delete {Path(run_dir)} and run "

@@ -57,7 +57,7 @@ import shutil
 import subprocess
 import sys
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -74,6 +74,7 @@ from sensectl.recording import (
     RecordingError,
     atomic_output,
     covariance_ellipses,
+    map_ranges,
     plan_control_points,
     recording_id,
     recording_metadata,
@@ -238,8 +239,8 @@ def _rerun_executable() -> str:
 
 def blueprint(result: RunResult) -> rrb.Blueprint:
     """The layout the file opens with: the map beside a column of time-series plots."""
-    x_range, (y_lo, y_hi) = _map_bounds(result)
-    bounds = rrb.VisualBounds2D(x_range=x_range, y_range=(-y_hi, -y_lo))  # mirrored: y up
+    x_range, y_range = _map_bounds(result)
+    bounds = rrb.VisualBounds2D(x_range=x_range, y_range=y_range)
     return layout(bounds, has_cost=_has_cost(result))
 
 
@@ -462,9 +463,14 @@ def _log_metadata(rec: rr.RecordingStream, meta: Mapping[str, str]) -> None:
 MAP_PARTS = ("map/markers", "map/paths", "map/truth", "map/estimate", "map/plan")
 
 
-def _log_static_map(rec: rr.RecordingStream, result: RunResult) -> None:
-    for part in MAP_PARTS:
+def mirror_map(rec: rr.RecordingStream, parts: Sequence[str]) -> None:
+    """Mirror the map's top-level entities ``parts`` (y -> -y) so that y points up."""
+    for part in parts:
         rec.log(part, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+
+
+def _log_static_map(rec: rr.RecordingStream, result: RunResult) -> None:
+    mirror_map(rec, MAP_PARTS)
     markers = np.asarray(result.markers, dtype=np.float64).reshape(-1, 2)
     rec.log(
         "map/markers",
@@ -577,22 +583,13 @@ def _has_cost(result: RunResult) -> bool:
 
 
 def _map_bounds(result: RunResult) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Axis ranges covering markers, trajectories and every drawn path, with a 10 % margin."""
+    """The map's ranges (:func:`~sensectl.recording.map_ranges`, y mirrored) covering markers,
+    trajectories and every drawn path."""
     ts = result.timeseries
-    pts = [
+    return map_ranges([
         np.asarray(result.markers, dtype=np.float64).reshape(-1, 2),
         np.column_stack([ts["x"], ts["y"]]),
         np.column_stack([ts["x_hat"], ts["y_hat"]]),
         np.asarray(result.initial_ctrl, dtype=np.float64),
         np.asarray(result.final_ctrl, dtype=np.float64),
-    ]
-    allp = np.concatenate(pts)
-    allp = allp[np.isfinite(allp).all(axis=1)]
-    if len(allp) == 0:
-        return (-1.0, 1.0), (-1.0, 1.0)
-    lo, hi = allp.min(axis=0), allp.max(axis=0)
-    centre, half = (lo + hi) / 2.0, np.maximum((hi - lo) / 2.0 * 1.1, 1.0)
-    return (
-        (float(centre[0] - half[0]), float(centre[0] + half[0])),
-        (float(centre[1] - half[1]), float(centre[1] + half[1])),
-    )
+    ])
