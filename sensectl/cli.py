@@ -130,13 +130,15 @@ OutOpt = Annotated[
 RecordOpt = Annotated[
     str | None,
     typer.Option("--record", metavar="all|first:K|none",
-                 help="Which runs write recording.rrd / recording.mcap: every run, every planner "
-                      "and grid point of the K lowest seed indices, or none (tables are always "
-                      "written) [default: the scenario's [simulation] record, first:3].",
+                 help="Which runs keep their record (recording.rrd, recording.mcap and the plan "
+                      "history plan.parquet): every run, every planner and grid point of the K "
+                      "lowest seed indices, or none (every run keeps its summary and time "
+                      "series; a wider choice later re-runs the runs it adds, with the same "
+                      "numbers) [default: the scenario's [simulation] record, first:3].",
                  show_default=False),
 ]
 NoRecordOpt = Annotated[
-    bool, typer.Option("--no-record", help="No recordings: the same as --record none.")
+    bool, typer.Option("--no-record", help="No records: the same as --record none.")
 ]
 
 

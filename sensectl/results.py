@@ -259,8 +259,10 @@ def run_problem(run: Path) -> str | None:
     """Why the finished run in the folder ``run`` does not read back, or ``None``.
 
     Checks that ``summary.json`` is a JSON object with a ``status``, and, for a run that
-    produced a result (any status but ``failed``), that its tables are there and end with a
-    valid Parquet footer (a truncated file does not). Recordings are not checked.
+    produced a result (any status but ``failed``), that ``timeseries.parquet`` is there and
+    that it and the other tables present (``plan.parquet``: recorded runs only;
+    ``optimum.parquet``) end with a valid Parquet footer (a truncated file does not).
+    Recordings are not checked.
     """
     summary = run / RUN_SUMMARY
     try:
@@ -274,9 +276,7 @@ def run_problem(run: Path) -> str | None:
         return f"{summary} is damaged (not a run summary)"
     if row.get("status") == "failed":
         return None  # a run that produced nothing has no tables
-    tables = [run / TIMESERIES, run / PLAN]
-    if (run / OPTIMUM).exists():
-        tables.append(run / OPTIMUM)
+    tables = [run / TIMESERIES, *(t for t in (run / PLAN, run / OPTIMUM) if t.exists())]
     for table in tables:
         problem = _parquet_problem(table)
         if problem is not None:

@@ -66,21 +66,19 @@ class RunLog:
         self.n_ctrl = n_ctrl
         self.updates = 0
         self.planner_seconds = 0.0
-        self._plan = _Rows("t", "s", "ctrl", "mean", "cov", "cost", "energy_left", "matrix")
+        self._plan = _Rows("t", "ctrl", "cost", "energy_left", "matrix")
         self._steps = _Rows(
             "t", "s", "q", "mean", "cov", "P_cons", "P_act", "coherency", "z", "u", "energy"
         )
 
     def plan_row(
-        self, t: float, s: float, ctrl_before: FloatArray, belief: Belief, cost: float,
-        energy_left: float, matrix: FloatArray | None,
+        self, t: float, ctrl_before: FloatArray, cost: float, energy_left: float,
+        matrix: FloatArray | None,
     ) -> None:  # fmt: skip
-        """One planner update: the control points it started from, the belief it used and
-        task 4's measure (``cost`` NaN and ``matrix`` None for the random planner)."""
-        self._plan.add(
-            t, s, ctrl_before, belief.mean, belief.cov, cost, energy_left,
-            _NO_MATRIX if matrix is None else matrix,
-        )  # fmt: skip
+        """One planner update at time ``t``: the control points it started from and task 4's
+        measure (``cost`` NaN and ``matrix`` None for the random planner). The belief it used
+        is the step row's of the same ``t`` (not repeated)."""
+        self._plan.add(t, ctrl_before, cost, energy_left, _NO_MATRIX if matrix is None else matrix)
 
     def step_row(
         self, t: float, s: float, q: FloatArray, belief: Belief, P_cons: FloatArray,
@@ -137,12 +135,8 @@ class RunLog:
             lam[known] = np.linalg.eigvalsh(stack[known])
         out = {
             "t": log.stacked("t"),
-            "s": log.stacked("s"),
             **{f"ctrl_x_{j + 1}": ctrl[:, j, 0] for j in range(n_ctrl)},
             **{f"ctrl_y_{j + 1}": ctrl[:, j, 1] for j in range(n_ctrl)},
-            **_belief_columns(
-                log.stacked("mean").reshape(n, 3), log.stacked("cov").reshape(n, 3, 3)
-            ),
             "pred_lambda_min": lam[:, 0],
             "pred_lambda_max": lam[:, 2],
             "cost": log.stacked("cost"),

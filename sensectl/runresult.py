@@ -78,10 +78,11 @@ TIMESERIES_BASE: tuple[str, ...] = (
 #: Columns after ``z_1 .. z_m``.
 TIMESERIES_TAIL: tuple[str, ...] = ("omega_R", "omega_L", "energy")
 
-#: Columns of ``plan.parquet`` besides ``ctrl_x_1 .. ctrl_x_N, ctrl_y_1 .. ctrl_y_N``.
-PLAN_HEAD: tuple[str, ...] = ("t", "s")
+#: Columns of ``plan.parquet`` besides ``ctrl_x_1 .. ctrl_x_N, ctrl_y_1 .. ctrl_y_N``. A plan
+#: row's path coordinate and belief are not repeated: they are those of the time-series row of
+#: the same ``t`` (the step the update happened in; pre-planning rows, at t = 0, that of row 0).
+PLAN_HEAD: tuple[str, ...] = ("t",)
 PLAN_TAIL: tuple[str, ...] = (
-    *BELIEF_COLUMNS,
     "pred_lambda_min",
     "pred_lambda_max",
     "cost",

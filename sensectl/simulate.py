@@ -235,7 +235,7 @@ def _replan(loop: Loop, state: LoopState, log: RunLog) -> Advance:
         return Advance(state, "non-finite control points")
     objective = step.objective
     log.plan_row(
-        state.t, state.s, state.ctrl, state.belief,
+        state.t, state.ctrl,
         math.nan if objective is None else objective.value,
         problem.energy_budget - state.energy_spent,
         None if objective is None else objective.matrix,
@@ -420,10 +420,7 @@ def _preplan(
     log.updates += pre.done + int(pre.diverged)
     energy_left = problem.energy_budget - state.energy_spent
     for k in range(pre.done):
-        log.plan_row(
-            state.t, state.s, pre.ctrls[k], state.belief, pre.values[k], energy_left,
-            pre.matrices[k],
-        )  # fmt: skip
+        log.plan_row(state.t, pre.ctrls[k], pre.values[k], energy_left, pre.matrices[k])
     if pre.diverged:
         return Advance(state, "non-finite control points"), pre
     if not pre.done:

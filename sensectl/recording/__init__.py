@@ -57,9 +57,9 @@ MCAP_NAME = "recording.mcap"
 #: Radius of the drawn position-uncertainty ellipse, in standard deviations.
 ELLIPSE_SIGMA = 3.0
 #: Vertices of one ellipse (the closed strip repeats the first one).
-ELLIPSE_POINTS = 48
+ELLIPSE_POINTS = 32
 #: Samples of one drawn spline on s in [0, 1].
-SPLINE_SAMPLES = 100
+SPLINE_SAMPLES = 50
 
 
 class RecordingError(Exception):

@@ -244,9 +244,13 @@ def _read_run(folder: Path, n_ctrl: int) -> PlannerRun:
     ts = {name: np.asarray(ts_table.column(name).to_numpy(), dtype=np.float64)
           for name in _TIMESERIES_COLUMNS}
     ctrl_names = [f"ctrl_{axis}_{j + 1}" for axis in "xy" for j in range(n_ctrl)]
-    plan_table = pq.read_table(folder / results.PLAN, columns=["t", *ctrl_names, "energy_left"])
-    plan = {name: np.asarray(plan_table.column(name).to_numpy(), dtype=np.float64)
-            for name in plan_table.column_names}
+    columns = ["t", *ctrl_names, "energy_left"]
+    if (folder / results.PLAN).exists():
+        plan_table = pq.read_table(folder / results.PLAN, columns=columns)
+        plan = {name: np.asarray(plan_table.column(name).to_numpy(), dtype=np.float64)
+                for name in plan_table.column_names}
+    else:  # a run the sweep did not record keeps no plan history: no planned path to draw
+        plan = {name: np.zeros(0) for name in columns}
     energy_left = plan["energy_left"]
     return PlannerRun(planner=folder.parent.name, folder=folder,
                       summary=results.read_run_summary(folder / results.RUN_SUMMARY),
@@ -268,8 +272,9 @@ def _runs_key(runs: SeedRuns) -> str:
     parts: list[Any] = [__version__, FORMAT, runs.point, runs.seed]
     for run in runs.runs:
         for name in (results.RUN_SUMMARY, results.TIMESERIES, results.PLAN):
-            stat = (run.folder / name).stat()
-            parts.append([run.planner, name, stat.st_size, stat.st_mtime_ns])
+            with contextlib.suppress(FileNotFoundError):  # no plan.parquet: not recorded
+                stat = (run.folder / name).stat()
+                parts.append([run.planner, name, stat.st_size, stat.st_mtime_ns])
     return hashlib.sha256(json.dumps(parts).encode("utf-8")).hexdigest()
 
 
@@ -445,12 +450,13 @@ def _log_planner(rec: rr.RecordingStream, run: PlannerRun, degree: int) -> None:
     rows = _shown(run.t_plan)
     plan_steps = np.clip(np.searchsorted(t, run.t_plan[rows] + 1e-12, side="right") - 1, 0,
                          max(n - 1, 0))
-    splines = sample_splines(knots, degree, run.ctrl[rows])  # (rows, samples, 2)
-    rec.send_columns(f"{where}/plan/spline", indexes=_indexes(run.t_plan[rows], plan_steps),
-                     columns=_strips(splines.reshape(-1, 2),
-                                     np.full(len(rows), splines.shape[1], dtype=np.int64)))
-    rec.log(f"{where}/plan/spline", rr.LineStrips2D.from_fields(colors=(*color, 200), radii=0.012),
-            static=True)
+    if len(rows):  # a run without its plan history (not recorded) has no planned path
+        splines = sample_splines(knots, degree, run.ctrl[rows])  # (rows, samples, 2)
+        rec.send_columns(f"{where}/plan/spline", indexes=_indexes(run.t_plan[rows], plan_steps),
+                         columns=_strips(splines.reshape(-1, 2),
+                                         np.full(len(rows), splines.shape[1], dtype=np.int64)))
+        rec.log(f"{where}/plan/spline",
+                rr.LineStrips2D.from_fields(colors=(*color, 200), radii=0.012), static=True)
     if len(run.ctrl):
         rec.log(f"{where}/paths/final", rr.LineStrips2D(
             [sample_splines(knots, degree, run.ctrl[-1])], radii=0.008, colors=(*color, 110),

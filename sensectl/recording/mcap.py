@@ -2,26 +2,44 @@
 
 The only module of sensectl that imports ``mcap`` / ``mcap_protobuf`` / the Foxglove schemas.
 Every message is in frame ``world`` (the plane z = 0); ``log_time`` = ``publish_time`` = the
-message's ``timestamp`` = simulation time in nanoseconds since the start of the run.
+message's ``timestamp`` = simulation time in nanoseconds since the start of the run. Every topic
+is protobuf: ``mcap_protobuf``'s decoder reads them all.
 
 Topics
 ------
-``/truth/pose``      ``foxglove.PoseInFrame``, every step: true position, yaw as a quaternion
-``/estimate/pose``   ``foxglove.PoseInFrame``, every step: the EKF estimate
-``/metrics``         JSON (``jsonschema``), every step, for the Plot panel: ``step``, ``t``,
+The frames: every step for ``/metrics``; at ~``SCENE_RATE`` Hz of simulation time (every
+``1 / (SCENE_RATE dt)``-th step from the first, and the last: :func:`scene_steps`) for the rest.
+
+``/truth/pose``      ``foxglove.PoseInFrame``, each frame: true position, yaw as a quaternion
+``/estimate/pose``   ``foxglove.PoseInFrame``, each frame: the EKF estimate
+``/metrics``         ``sensectl.Metrics``, every step, for the Plot panel: ``step``, ``t``,
                      ``info_lambda_min``, ``info_lambda_max`` (consistent P^-1),
-                     ``filter_info_lambda_min``, ``filter_info_lambda_max``, ``err_x``,
-                     ``err_y``, ``err_theta`` (estimate - truth, angle wrapped), ``energy``,
-                     ``energy_budget``, and from the latest planner update at or before the
-                     step ``pred_lambda_min``, ``pred_lambda_max``, ``cost``; non-finite -> null
+                     ``filter_info_lambda_min``, ``filter_info_lambda_max`` (the filter's own,
+                     only when they differ from the consistent ones at some step: OG's filter
+                     ignores V; the schema is built per run), ``err_x``, ``err_y``,
+                     ``err_theta`` (estimate - truth, angle wrapped), ``energy`` (spent)
+``/planner``         ``sensectl.Planner``, each frame: the plan row drawn in ``/scene`` (the
+                     latest at or before the frame; pre-planning rows all sit at t0, their last
+                     is drawn there): ``row`` (its index in ``plan.parquet``, -1 if none yet),
+                     ``t``, ``pred_lambda_min``, ``pred_lambda_max``, ``cost`` (NaN for random),
+                     and ``energy_budget`` (constant: plotted against ``/metrics.energy``)
 ``/map``             ``foxglove.SceneUpdate``, once at t0, entities that never expire:
                      ``markers`` (spheres + labels), ``path/initial``, ``path/preplanned``,
-                     ``path/final``, ``trajectory/truth`` and ``trajectory/estimate`` (whole run)
-``/scene``           ``foxglove.SceneUpdate``, at ~``SCENE_RATE`` Hz (and at the last step):
-                     ``estimate/covariance`` (closed 3-sigma ellipse), ``plan/spline`` (the latest
-                     planned path), ``plan/control_points`` (spheres + control polygon)
-``/tf``              ``foxglove.FrameTransforms``, with ``/scene``: frames ``robot`` (truth) and
+                     ``path/final``, ``trajectory/truth`` and ``trajectory/estimate`` (every step)
+``/scene``           ``foxglove.SceneUpdate``, each frame: ``estimate/covariance`` (closed
+                     3-sigma ellipse, ``ELLIPSE_POINTS``), ``plan/spline`` (the planned path,
+                     ``SPLINE_SAMPLES``), ``plan/control_points`` (spheres + control polygon)
+``/tf``              ``foxglove.FrameTransforms``, each frame: frames ``robot`` (truth) and
                      ``robot_estimate`` in ``world`` (for the 3D panel's follow mode and axes)
+
+``sensectl.Metrics`` and ``sensectl.Planner`` are flat messages of ``double`` fields (``step``,
+``row``: ``sfixed32``) built at run time (:func:`flat_message`); non-finite values stay NaN or
+infinite. The tables keep every step and every plan row; the file keeps what a viewer shows:
+every step of the plots, and the 3D scene at ``SCENE_RATE``.
+
+Precision: values of the run's tables (poses, trajectories, control points, metrics, plan
+values) are the tables' float64 bit for bit. Drawn-only geometry (ellipse vertices, sampled
+splines) is rounded to float32 (:func:`drawn`), the precision Foxglove's renderer keeps.
 
 Colours (:mod:`sensectl.palette`): the planner's own colour for its paths, planned spline and
 control points; neutral and yellow roles for truth, estimate and markers (a dark background).
@@ -29,18 +47,21 @@ control points; neutral and yellow roles for truth, estimate and markers (a dark
 A metadata record named ``sensectl`` holds scenario, planner, seed, status, version (and any
 other key the caller passes, e.g. a sweep point's parameters).
 
-Cost (the file must be cheap next to the run it records): repeated ``Point3`` fields, the bulk
-of ``/scene``, are encoded for all updates at once with numpy in protobuf's wire format and
-parsed by protobuf itself (``MergeFromString``); the per-step messages refill one message object
-(poses) or one text template (metrics). What remains is the mcap writer's own ~5 us per message
-and float formatting (~1 us per JSON value), hence few JSON fields and ``/scene`` at 10 Hz.
+Size (a Table I run: ~0.25 MB): zstd chunks; one schema per message type; what costs is each
+message's record and 16-byte index entry and the doubles' mantissas, hence the poses and the
+plan at the frame rate, no per-step copy of per-update or constant values, float32 geometry.
+
+Cost (the file must be cheap next to the run it records): the flat messages of every row, and
+repeated ``Point3`` fields, the bulk of ``/scene``, are encoded for all rows at once with numpy
+in protobuf's wire format (``/scene``'s parsed by protobuf itself, ``MergeFromString``); the
+poses refill one message object. What remains is mostly the mcap writer's own ~5 us per message.
 """
 
 from __future__ import annotations
 
-import json
+import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from operator import itemgetter
 from pathlib import Path
 from typing import IO, Any
@@ -58,6 +79,8 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
 from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf import descriptor_pool, message_factory
+from google.protobuf.descriptor_pb2 import FieldDescriptorProto, FileDescriptorProto
 from google.protobuf.message import Message
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
@@ -75,20 +98,27 @@ from sensectl.recording import (
 )
 from sensectl.runresult import RunResult
 
-__all__ = ["FRAME", "SCENE_RATE", "TOPICS", "write_mcap"]
+__all__ = ["FRAME", "SCENE_RATE", "TOPICS", "flat_message", "scene_steps", "write_mcap"]
 
 FloatArray = NDArray[np.float64]
 
 FRAME = "world"
-#: Target rate [Hz] of ``/scene`` updates (poses and metrics stay at every step).
+#: Target rate [Hz] of the frames: ``/scene``, ``/tf``, ``/planner``, poses (metrics: every step).
 SCENE_RATE = 10.0
-TOPICS = ("/truth/pose", "/estimate/pose", "/metrics", "/map", "/scene", "/tf")
+TOPICS = ("/truth/pose", "/estimate/pose", "/metrics", "/planner", "/map", "/scene", "/tf")
+#: Precision of drawn-only geometry (:func:`drawn`): what Foxglove's renderer keeps.
+DRAWN_DTYPE = np.float32
 #: Chunk compression. zstd: ~30 % smaller than LZ4 for ~3 ms more per 1100 steps.
 COMPRESSION = CompressionType.ZSTD
-#: Plan columns repeated in ``/metrics`` (each value costs ~1 us to format: keep this short;
-#: every column is in ``plan.parquet``).
+#: Plan columns in ``/planner``, at the rows drawn in ``/scene`` (every column and row is in
+#: ``plan.parquet``).
 PLAN_FIELDS = ("pred_lambda_min", "pred_lambda_max", "cost")
-
+#: The filter's own eigenvalues of P^-1 and the consistent ones they equal bit for bit unless the
+#: filter ignores V (OG): ``/metrics`` carries the former only when they differ.
+FILTER_FIELDS = {
+    "filter_info_lambda_min": "info_lambda_min",
+    "filter_info_lambda_max": "info_lambda_max",
+}
 
 
 def _color(rgb: tuple[int, int, int], alpha: float = 1.0) -> Color:
@@ -146,40 +176,32 @@ class _Stream:
 
     Messages are produced topic by topic; ``write`` adds them to the file in log-time order
     (stable: at equal times, in the order produced), so chunks cover disjoint time ranges and
-    a player streams the file front to back.
+    a player streams the file front to back. Sequence numbers (optional in MCAP) are left 0:
+    ``/metrics`` carries its ``step``, ``/planner`` its ``row`` (~4 kB less a Table I run).
     """
 
     def __init__(self, writer: Writer) -> None:
         self.writer = writer
         self.ids: dict[str, int] = {}
-        self.messages: list[tuple[int, int, bytes, int]] = []  # (log_time, channel, data, seq)
+        self.schemas: dict[type[Message], int] = {}
+        self.messages: list[tuple[int, int, bytes]] = []  # (log_time, channel, data)
 
-    def add(self, channel: int, log_time: int, data: bytes, sequence: int) -> None:
-        self.messages.append((log_time, channel, data, sequence))
+    def add(self, channel: int, log_time: int, data: bytes) -> None:
+        self.messages.append((log_time, channel, data))
 
     def write(self) -> None:
         add = self.writer.add_message
-        for log_time, channel, data, sequence in sorted(self.messages, key=itemgetter(0)):
-            add(channel, log_time, data, log_time, sequence)
+        for log_time, channel, data in sorted(self.messages, key=itemgetter(0)):
+            add(channel, log_time, data, log_time)  # sequence 0: the counters are in the data
         self.messages.clear()
 
     def protobuf(self, topic: str, message_type: type[Message]) -> int:
+        """The channel of ``topic`` (registered on first use); one schema per message type."""
         if topic not in self.ids:
-            schema_id = register_schema(self.writer, message_type)
+            if message_type not in self.schemas:
+                self.schemas[message_type] = register_schema(self.writer, message_type)
+            schema_id = self.schemas[message_type]
             self.ids[topic] = self.writer.register_channel(topic, "protobuf", schema_id)
-        return self.ids[topic]
-
-    def json(
-        self, topic: str, schema_name: str, fields: Sequence[str], integers: Sequence[str]
-    ) -> int:
-        if topic not in self.ids:
-            props: dict[str, Any] = {k: {"type": ["number", "null"]} for k in fields}
-            props.update({k: {"type": "integer"} for k in integers})
-            schema = {"type": "object", "title": schema_name, "properties": props}
-            schema_id = self.writer.register_schema(
-                schema_name, "jsonschema", json.dumps(schema).encode()
-            )
-            self.ids[topic] = self.writer.register_channel(topic, "json", schema_id)
         return self.ids[topic]
 
 
@@ -189,26 +211,42 @@ def _write_run(writer: Writer, result: RunResult) -> None:
     t_ns = time_ns(ts["t"])
     out = _Stream(writer)
     _write_static_map(out, result, int(t_ns[0]) if len(t_ns) else 0)
+    frames = scene_steps(ts["t"])
+    rows = _plan_rows(result, frames)
     for topic, prefix in (("/truth/pose", ""), ("/estimate/pose", "_hat")):
         _write_poses(
             out,
             out.protobuf(topic, PoseInFrame),
-            t_ns,
-            ts["x" + prefix],
-            ts["y" + prefix],
-            ts["theta" + prefix],
+            t_ns[frames],
+            ts["x" + prefix][frames],
+            ts["y" + prefix][frames],
+            ts["theta" + prefix][frames],
         )
-
-    fields = _metrics(result)
-    _write_json_rows(
-        out,
-        out.json("/metrics", "sensectl.Metrics", list(fields), ["step"]),
-        t_ns,
-        "step",
-        fields,
-    )
-    _write_scene(out, result, t_ns)
+    _write_rows(out, "/metrics", "Metrics", t_ns, _metrics(result))
+    _write_rows(out, "/planner", "Planner", t_ns[frames], _planner(result, rows))
+    _write_scene(out, result, t_ns, frames, rows)
     out.write()
+
+
+def scene_steps(t: FloatArray) -> NDArray[np.intp]:
+    """The frames: the steps of ``/scene``, ``/tf``, ``/planner`` and the poses, every
+    ``1 / (SCENE_RATE dt)``-th step from the first, and the last; ``t`` of shape (n,), the result
+    of shape (frames,)."""
+    t = np.asarray(t, dtype=np.float64)
+    n = len(t)
+    if n == 0:
+        return np.zeros(0, dtype=np.intp)
+    dt = float(np.median(np.diff(t))) if n > 1 else 1.0
+    every = max(1, round(1.0 / (SCENE_RATE * dt)))
+    return np.unique(np.append(np.arange(0, n, every), n - 1)).astype(np.intp)
+
+
+def _plan_rows(result: RunResult, frames: NDArray[np.intp]) -> NDArray[np.intp]:
+    """The latest plan row at or before each step of ``frames`` (shape (frames,)), -1 before the
+    first one (pre-planning rows all sit at t0: their last is drawn at t0)."""
+    t = np.asarray(result.timeseries["t"], dtype=np.float64)[frames]
+    t_plan = np.asarray(result.plan["t"], dtype=np.float64)
+    return (np.searchsorted(t_plan, t + 1e-12, side="right") - 1).astype(np.intp)
 
 
 def _write_poses(
@@ -219,7 +257,8 @@ def _write_poses(
     y: FloatArray,
     theta: FloatArray,
 ) -> None:
-    """One ``PoseInFrame`` per step; a single message object is refilled and serialised."""
+    """One ``PoseInFrame`` per frame (arrays of shape (frames,)); a single message object is
+    refilled and serialised."""
     half = 0.5 * np.asarray(theta, dtype=np.float64)
     rows = zip(
         t_ns.tolist(),
@@ -231,68 +270,73 @@ def _write_poses(
     )
     msg = PoseInFrame(frame_id=FRAME)
     stamp, pos, quat = msg.timestamp, msg.pose.position, msg.pose.orientation
-    for seq, (ns, px, py, qz, qw) in enumerate(rows):
+    for ns, px, py, qz, qw in rows:
         stamp.seconds, stamp.nanos = divmod(ns, 1_000_000_000)
         pos.x, pos.y, quat.z, quat.w = px, py, qz, qw
-        out.add(channel, ns, msg.SerializeToString(), seq)
+        out.add(channel, ns, msg.SerializeToString())
 
 
-def _metrics(result: RunResult) -> dict[str, FloatArray]:
-    """The ``/metrics`` fields, each of shape (n,): see the module docstring."""
-    ts, plan = result.timeseries, result.plan
-    t = np.asarray(ts["t"], dtype=np.float64)
-    out: dict[str, FloatArray] = {"t": t}
-    for key in (
-        "info_lambda_min",
-        "info_lambda_max",
-        "filter_info_lambda_min",
-        "filter_info_lambda_max",
-    ):
+def _metrics(result: RunResult) -> dict[str, NDArray[Any]]:
+    """The ``/metrics`` fields, each of shape (n,): see the module docstring.
+
+    The filter's own eigenvalues are left out when they equal the consistent ones at every step
+    (every planner but OG, whose filter ignores V: :data:`FILTER_FIELDS`).
+    """
+    ts = result.timeseries
+    n = len(ts["t"])
+    out: dict[str, NDArray[Any]] = {
+        "step": np.arange(n, dtype=np.int32),
+        "t": np.asarray(ts["t"], dtype=np.float64),
+    }
+    for key in ("info_lambda_min", "info_lambda_max"):
         out[key] = np.asarray(ts[key], dtype=np.float64)
+    if not all(
+        np.array_equal(ts[filtered], ts[consistent], equal_nan=True)
+        for filtered, consistent in FILTER_FIELDS.items()
+    ):
+        for key in FILTER_FIELDS:
+            out[key] = np.asarray(ts[key], dtype=np.float64)
     out["err_x"] = np.asarray(ts["x_hat"] - ts["x"], dtype=np.float64)
     out["err_y"] = np.asarray(ts["y_hat"] - ts["y"], dtype=np.float64)
     out["err_theta"] = wrap_angle(ts["theta_hat"] - ts["theta"])
     out["energy"] = np.asarray(ts["energy"], dtype=np.float64)
-    out["energy_budget"] = np.full(len(t), float(result.energy_budget))
-    # The planner's latest update at or before each step (NaN before the first one).
-    t_plan = np.asarray(plan["t"], dtype=np.float64)
-    row = np.searchsorted(t_plan, t + 1e-12, side="right") - 1
-    for key in PLAN_FIELDS:
+    return out
+
+
+def _planner(result: RunResult, rows: NDArray[np.intp]) -> dict[str, NDArray[Any]]:
+    """The ``/planner`` fields, each of shape (frames,), at the plan rows ``rows`` (shape
+    (frames,), -1: no row yet, then ``row`` = -1 and the plan's values NaN)."""
+    plan = result.plan
+    present = rows >= 0
+    out: dict[str, NDArray[Any]] = {"row": rows.astype(np.int32)}
+    for key in ("t", *PLAN_FIELDS):
         values = np.asarray(plan[key], dtype=np.float64)
-        latest = values[np.clip(row, 0, None)] if len(values) else np.full(len(t), np.nan)
-        out[key] = np.where(row >= 0, latest, np.nan)
+        at_rows = values[np.clip(rows, 0, None)] if len(values) else np.full(len(rows), np.nan)
+        out[key] = np.where(present, at_rows, np.nan)
+    out["energy_budget"] = np.full(len(rows), float(result.energy_budget))
     return out
 
 
-def _json_column(values: FloatArray) -> list[str]:
-    """JSON text of every value (``repr``: shortest exact round trip; non-finite -> ``null``).
-
-    A constant or all-missing column is formatted once (float formatting is the cost here).
-    """
-    v = np.asarray(values, dtype=np.float64)
-    finite = np.isfinite(v)
-    if not finite.any():
-        return ["null"] * len(v)
-    if finite.all() and (v == v[0]).all():
-        return [repr(float(v[0]))] * len(v)
-    out = list(map(repr, v.tolist()))
-    for i in np.flatnonzero(~finite).tolist():
-        out[i] = "null"
-    return out
-
-
-def _write_json_rows(
+def _write_rows(
     out: _Stream,
-    channel: int,
+    topic: str,
+    name: str,
     t_ns: NDArray[np.int64],
-    counter: str,
-    columns: Mapping[str, FloatArray],
+    columns: Mapping[str, NDArray[Any]],
 ) -> None:
-    """One JSON object per row, ``{counter: i, key: value, ...}``, keys in ``columns`` order."""
-    template = "{" + f'"{counter}": %d' + "".join(f', "{k}": %s' for k in columns) + "}"
-    texts = [_json_column(v) for v in columns.values()]
-    for i, (ns, *row) in enumerate(zip(t_ns.tolist(), *texts, strict=True)):
-        out.add(channel, ns, (template % (i, *row)).encode(), i)
+    """One message ``sensectl.<name>`` per row on ``topic``, its fields ``columns`` in order.
+
+    ``t_ns`` of shape (rows,); each column of shape (rows,), ``int32`` (written ``sfixed32``) or
+    ``float64`` (``double``, NaN and infinities as they are). The schema lists exactly these
+    fields (:func:`flat_message`); the messages are encoded for all rows at once
+    (:func:`_rows_bytes`).
+    """
+    if not len(t_ns):
+        return
+    fields = tuple((key, values.dtype.kind) for key, values in columns.items())
+    channel = out.protobuf(topic, flat_message(name, fields))
+    for ns, data in zip(t_ns.tolist(), _rows_bytes(columns), strict=True):
+        out.add(channel, ns, data)
 
 
 def _write_static_map(out: _Stream, result: RunResult, t0_ns: int) -> None:
@@ -324,7 +368,7 @@ def _write_static_map(out: _Stream, result: RunResult, t0_ns: int) -> None:
         ("path/final", result.final_ctrl, plan_color),
     ):
         entity = SceneEntity(frame_id=FRAME, id=name)
-        _add_line(entity, color, 0.03, sample_splines(result.knots, result.degree, ctrl))
+        _add_line(entity, color, 0.03, drawn(sample_splines(result.knots, result.degree, ctrl)))
         entities.append(entity)
     for name, xs, ys, color in (
         ("trajectory/truth", ts["x"], ts["y"], _TRUTH_FAINT),
@@ -336,35 +380,35 @@ def _write_static_map(out: _Stream, result: RunResult, t0_ns: int) -> None:
     for entity in entities:
         entity.timestamp.seconds, entity.timestamp.nanos = stamp_s, stamp_n
     update = SceneUpdate(entities=entities)
-    out.add(out.protobuf("/map", SceneUpdate), t0_ns, update.SerializeToString(), 0)
+    out.add(out.protobuf("/map", SceneUpdate), t0_ns, update.SerializeToString())
 
 
-def _write_scene(out: _Stream, result: RunResult, t_ns: NDArray[np.int64]) -> None:
-    """At ~SCENE_RATE Hz: ``/scene`` (covariance ellipse, latest planned spline, control points)
-    and ``/tf`` (frames ``robot`` and ``robot_estimate`` in ``world``)."""
+def _write_scene(
+    out: _Stream,
+    result: RunResult,
+    t_ns: NDArray[np.int64],
+    frames: NDArray[np.intp],
+    rows: NDArray[np.intp],
+) -> None:
+    """At the steps ``frames`` of :func:`scene_steps` (shape (frames,)): ``/scene`` (covariance
+    ellipse, the planned spline and control points of plan row ``rows[k]``, shape (frames,)) and
+    ``/tf`` (frames ``robot`` and ``robot_estimate`` in ``world``); ``t_ns`` of shape (n,)."""
     ts, plan = result.timeseries, result.plan
     plan_color, plan_faint = _plan_colors(result)
-    t = np.asarray(ts["t"], dtype=np.float64)
-    n = len(t)
-    dt = float(np.median(np.diff(t))) if n > 1 else 1.0
-    every = max(1, round(1.0 / (SCENE_RATE * dt)))
-    steps = np.unique(np.append(np.arange(0, n, every), n - 1)) if n else np.zeros(0, dtype=int)
-    # The latest plan row at or before each scene time (preplanning rows all sit at t0).
-    t_plan = np.asarray(plan["t"], dtype=np.float64)
-    rows = np.clip(np.searchsorted(t_plan, t[steps] + 1e-12, side="right") - 1, 0, None)
-    has_plan = len(t_plan) > 0
+    rows = np.clip(rows, 0, None)  # before the first update (none in practice): the first row
+    has_plan = len(plan["t"]) > 0
 
     ellipses = covariance_ellipses(
-        ts["x_hat"][steps],
-        ts["y_hat"][steps],
-        ts["P_xx"][steps],
-        ts["P_xy"][steps],
-        ts["P_yy"][steps],
+        ts["x_hat"][frames],
+        ts["y_hat"][frames],
+        ts["P_xx"][frames],
+        ts["P_xy"][frames],
+        ts["P_yy"][frames],
     )
-    ell_bytes = _points_bytes(ellipses)
+    ell_bytes = _points_bytes(drawn(ellipses))
     if has_plan:
         ctrl = plan_control_points(plan, result.final_ctrl.shape[0])[rows]  # (k, N, 2)
-        spline_bytes = _points_bytes(sample_splines(result.knots, result.degree, ctrl))
+        spline_bytes = _points_bytes(drawn(sample_splines(result.knots, result.degree, ctrl)))
         poly_bytes = _points_bytes(ctrl)
         ctrl_list = ctrl.tolist()
 
@@ -385,34 +429,34 @@ def _write_scene(out: _Stream, result: RunResult, t_ns: NDArray[np.int64]) -> No
             positions.append(sphere.pose.position)
     stamps = [entity.timestamp for entity in update.entities]
     tf = FrameTransforms()
-    frames = []
+    transforms = []
     for child, sx in (("robot", ""), ("robot_estimate", "_hat")):
         frame = tf.transforms.add(parent_frame_id=FRAME, child_frame_id=child)
-        half = 0.5 * np.asarray(ts["theta" + sx], dtype=np.float64)[steps]
+        half = 0.5 * np.asarray(ts["theta" + sx], dtype=np.float64)[frames]
         values = np.column_stack(
-            [ts["x" + sx][steps], ts["y" + sx][steps], np.sin(half), np.cos(half)]
+            [ts["x" + sx][frames], ts["y" + sx][frames], np.sin(half), np.cos(half)]
         )
-        frames.append((frame, values.tolist()))
+        transforms.append((frame, values.tolist()))
         stamps.append(frame.timestamp)
     scene_channel = out.protobuf("/scene", SceneUpdate)
     tf_channel = out.protobuf("/tf", FrameTransforms)
-    for seq, k in enumerate(steps.tolist()):
+    for seq, k in enumerate(frames.tolist()):
         ns = int(t_ns[k])
         stamp_s, stamp_n = divmod(ns, 1_000_000_000)
         for stamp in stamps:
             stamp.seconds, stamp.nanos = stamp_s, stamp_n
-        for frame, values in frames:
+        for frame, values in transforms:
             px, py, qz, qw = values[seq]
             frame.translation.x, frame.translation.y = px, py
             frame.rotation.z, frame.rotation.w = qz, qw
-        out.add(tf_channel, ns, tf.SerializeToString(), seq)
+        out.add(tf_channel, ns, tf.SerializeToString())
         for line, encoded in lines:
             del line.points[:]
             line.MergeFromString(encoded[seq])
         if has_plan:
             for position, (cx, cy) in zip(positions, ctrl_list[seq], strict=True):
                 position.x, position.y = cx, cy
-        out.add(scene_channel, ns, update.SerializeToString(), seq)
+        out.add(scene_channel, ns, update.SerializeToString())
 
 
 # --- protobuf helpers ------------------------------------------------------------------------
@@ -437,27 +481,95 @@ def _add_line(
     return line
 
 
+def drawn(xy: FloatArray) -> FloatArray:
+    """Drawn-only geometry (ellipse vertices, sampled splines; any shape) rounded to float32.
+
+    Foxglove's 3D panel draws vertices as float32 (WebGL buffers), so this loses nothing it
+    shows, and doubles with 29 zero mantissa bits compress better (``/scene`` ~40 % smaller).
+    Values of the run's tables (control points, poses, trajectories, metrics) are never rounded.
+    """
+    return np.asarray(xy, dtype=np.float64).astype(DRAWN_DTYPE).astype(np.float64)
+
+
 def _wire_tag(field_number: int, wire_type: int) -> int:
     tag = (field_number << 3) | wire_type
     assert tag < 0x80, "single-byte tags only"
     return tag
 
 
-_DOUBLE, _LEN = 1, 2  # protobuf wire types: 64-bit, length-delimited
+# Protobuf wire types: 64-bit, length-delimited, 32-bit.
+_DOUBLE = 1
+_LEN = 2
+_FIXED32 = 5
+#: The scalar kinds of a flat message, by numpy dtype kind: (protobuf type, wire type, layout).
+_SCALARS = {
+    "f": (FieldDescriptorProto.TYPE_DOUBLE, _DOUBLE, "<f8"),
+    "i": (FieldDescriptorProto.TYPE_SFIXED32, _FIXED32, "<i4"),
+}
+
+
+@functools.cache
+def flat_message(name: str, fields: tuple[tuple[str, str], ...]) -> type[Message]:
+    """The protobuf message class ``sensectl.<name>``: scalar ``fields`` numbered from 1 in order.
+
+    Parameters
+    ----------
+    name : str
+        The message's name in package ``sensectl`` (the MCAP schema is ``sensectl.<name>``).
+    fields : tuple of (field name, kind)
+        Kind ``"f"``: ``double``; ``"i"``: ``sfixed32`` (numpy's dtype kinds of float64 / int32).
+
+    Each distinct field list gets its own descriptor pool (a run's ``/metrics`` has the filter's
+    fields or not), so two of them under one name never collide; built once per process.
+    """
+    proto = FileDescriptorProto(name=f"sensectl/{name}.proto", package="sensectl", syntax="proto3")
+    message = proto.message_type.add(name=name)
+    for number, (field, kind) in enumerate(fields, start=1):
+        message.field.add(
+            name=field,
+            number=number,
+            type=_SCALARS[kind][0],
+            label=FieldDescriptorProto.LABEL_OPTIONAL,
+        )
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(proto)
+    message_class: type[Message] = message_factory.GetMessageClass(
+        pool.FindMessageTypeByName(f"sensectl.{name}")
+    )
+    return message_class
+
+
+def _rows_bytes(columns: Mapping[str, NDArray[Any]]) -> list[bytes]:
+    """Wire format of one :func:`flat_message` per row, all rows encoded at once.
+
+    Parameters
+    ----------
+    columns : mapping of str to ndarray, each of shape (rows,)
+        ``float64`` or ``int32`` values of the fields numbered 1, 2, ... in order.
+
+    Returns
+    -------
+    list of bytes, length rows
+        Each parses with the message's ``FromString``. Every field is written, zeros too
+        (proto3 accepts them), so every row has the same length: one structured array.
+    """
+    layout: list[tuple[str, str]] = []
+    for number, values in enumerate(columns.values(), start=1):
+        layout += [(f"tag{number}", "u1"), (f"value{number}", _SCALARS[values.dtype.kind][2])]
+    n = len(next(iter(columns.values()))) if columns else 0
+    rec = np.empty(n, dtype=np.dtype(layout))
+    for number, values in enumerate(columns.values(), start=1):
+        rec[f"tag{number}"] = _wire_tag(number, _SCALARS[values.dtype.kind][1])
+        rec[f"value{number}"] = values
+    blob, size = rec.tobytes(), rec.dtype.itemsize
+    return [blob[i * size : (i + 1) * size] for i in range(n)]
+
+
 _POINTS_TAG = _wire_tag(LinePrimitive.DESCRIPTOR.fields_by_name["points"].number, _LEN)
-_XYZ_TAGS = [_wire_tag(Point3.DESCRIPTOR.fields_by_name[a].number, _DOUBLE) for a in "xyz"]
+_XY_TAGS = [_wire_tag(Point3.DESCRIPTOR.fields_by_name[a].number, _DOUBLE) for a in "xy"]
 _POINT_DTYPE = np.dtype(
-    [
-        ("tag", "u1"),
-        ("len", "u1"),
-        ("tx", "u1"),
-        ("x", "<f8"),
-        ("ty", "u1"),
-        ("y", "<f8"),
-        ("tz", "u1"),
-        ("z", "<f8"),
-    ]
-)  # packed: 29 bytes, a length-delimited Point3 of three explicit doubles
+    [("tag", "u1"), ("len", "u1"), ("tx", "u1"), ("x", "<f8"), ("ty", "u1"), ("y", "<f8")]
+)  # packed: 20 bytes, a length-delimited Point3 of x and y (z = 0 is proto3's default: omitted)
 
 
 def _points_bytes(xy: FloatArray | None) -> list[bytes]:
@@ -466,7 +578,7 @@ def _points_bytes(xy: FloatArray | None) -> list[bytes]:
     Parameters
     ----------
     xy : ndarray, shape (k, m, 2) or (m, 2)
-        ``k`` polylines of ``m`` vertices (z = 0).
+        ``k`` polylines of ``m`` vertices (z = 0: not written, proto3 reads it back as 0).
 
     Returns
     -------
@@ -479,8 +591,8 @@ def _points_bytes(xy: FloatArray | None) -> list[bytes]:
     k, m = pts.shape[:2]
     rec = np.empty((k, m), dtype=_POINT_DTYPE)
     rec["tag"], rec["len"] = _POINTS_TAG, _POINT_DTYPE.itemsize - 2
-    rec["tx"], rec["ty"], rec["tz"] = _XYZ_TAGS
-    rec["x"], rec["y"], rec["z"] = pts[..., 0], pts[..., 1], 0.0
+    rec["tx"], rec["ty"] = _XY_TAGS
+    rec["x"], rec["y"] = pts[..., 0], pts[..., 1]
     blob = rec.tobytes()
     size = m * _POINT_DTYPE.itemsize
     return [blob[i * size : (i + 1) * size] for i in range(k)]

@@ -4,41 +4,68 @@ The only module of sensectl that imports ``rerun``. One explicit
 ``rr.RecordingStream(application_id="sensectl", recording_id=...)`` per file, never ``rr.init``
 or any global/thread-local stream, and columns sent in bulk with ``send_columns`` (a few calls
 per entity, in blocks of ``BLOCK_ROWS`` rows; no per-step Python loop). Two timelines:
-``sim_time`` (a duration, simulation seconds) and ``step`` (the simulation step index; plan
-rows carry the step they happened in).
+``sim_time`` (a duration, simulation seconds) and ``step`` (the simulation step index); every
+row is at a step (a plan row is drawn at the map frames that show it).
 
 Entity paths
 ------------
-``map/markers``                   Points2D, static: marker positions, labelled ``m1 .. mm``
-``map/paths/initial``             LineStrips2D, static: initial guess (before pre-planning)
-``map/paths/preplanned``          LineStrips2D, static: path when the robot starts moving
-``map/paths/final``               LineStrips2D, static: path at the end of the run
-``map/truth/trail``               LineStrips2D per map frame: true positions so far (decimated
-                                  prefix + the current position)
-``map/truth/pose``                Arrows2D per map frame: true position and heading
-``map/estimate/trail``            LineStrips2D per map frame: estimated positions so far
-``map/estimate/pose``             Arrows2D per map frame: estimated position and heading
-``map/estimate/covariance``       LineStrips2D per map frame: closed 3-sigma ellipse, P's
-                                  position block
-``map/plan/spline``               LineStrips2D per map frame: the latest planned path at or before
-                                  it, 100 samples on [0, 1] (at t0 the last pre-planning row:
-                                  the pre-planned path)
-``map/plan/control_points``       Points2D per map frame: its control points
-``map/plan/control_polygon``      LineStrips2D per map frame: the control polygon
-``plots/info_lambda_min/*``       Scalars: lambda_min of P^-1, ``consistent`` and ``filter`` per
-                                  step, ``predicted`` (the planner's) per plan row
-``plots/info_lambda_max/*``       Scalars: the same for lambda_max
-``plots/error/{x,y,theta}``       Scalars: estimate - truth (theta wrapped)
-``plots/energy/{spent,budget}``   Scalars: energy spent so far and the budget E_bar
-``plots/planner/cost``            Scalars per plan row (plan-row series that are all NaN, e.g.
-                                  cost and predictions of ``random``, are left out)
-``metadata``                      TextDocument, static: scenario, planner, seed, version, status
-``__properties/sensectl``         recording property with the same key-value pairs
+Each map entity holds every archetype of its part (they share its time columns) and is mirrored
+(``MIRROR_SCALE``) in its one static chunk, with its style:
 
-Map frames are the steps at ``MAP_RATE`` Hz of simulation time, and the last step: what a
-viewer can show (a 2D view redraws far slower than 100 Hz of steps), at a fifth of the bytes of
-drawing every step and every planner update (``plan.parquet`` keeps every row). The plots
-keep every step and every plan row; the constant budget line is two rows (start and end).
+``map/markers``             Points2D, static: marker positions, labelled ``m1 .. mm``
+``map/paths``               LineStrips2D, static: three strips, the initial guess (before
+                            pre-planning), the path when the robot starts moving, the path at
+                            the end of the run (labels on hover)
+``map/truth``               per map frame: Arrows2D, the true position and heading;
+                            LineStrips2D, the true positions so far (decimated prefix + the
+                            current position)
+``map/estimate``            per map frame: Arrows2D, the estimated position and heading;
+                            LineStrips2D, two strips: the estimated positions so far, the
+                            closed 3-sigma ellipse of P's position block (``ELLIPSE_POINTS``)
+``map/plan``                per map frame: LineStrips2D, two strips: the latest planned path
+                            at or before it (``SPLINE_SAMPLES`` on [0, 1]; at t0 the last
+                            pre-planning row, the pre-planned path) and its control polygon;
+                            Points2D, its control points
+``plots/info_lambda_min/estimate``
+                            Scalars per step: lambda_min of the consistent P^-1 and, where it
+                            differs (:func:`filter_rows`: OG's), of the filter's own P^-1
+``plots/info_lambda_min/predicted``
+                            Scalars per map frame: the planner's prediction in the latest plan
+                            row at or before it
+``plots/info_lambda_max/*`` the same for lambda_max
+``plots/error/estimate``    Scalars per step, three series: x, y, theta of estimate - truth
+                            (theta wrapped)
+``plots/energy/spent``      Scalars per step, two series: energy spent so far, the budget E_bar
+``plots/planner/cost``      Scalars per map frame, as the predictions (plan-row series that are
+                            all NaN, e.g. cost and predictions of ``random``, are left out)
+``metadata``                TextDocument, static: scenario, planner, seed, version, status
+``__properties/sensectl``   recording property with the same key-value pairs
+
+A plot is one entity per view and rate: its series side by side in one multi-value Scalars row,
+their names and colours in one static SeriesLines (a series missing from a row is a gap in its
+line).
+
+Rates and sizes
+---------------
+A Table I run (~1050 steps, ~1050 plan rows) takes ~0.4 MB instead of ~0.8 MB. What costs:
+every chunk ~1.5 kB of Arrow schema plus ~1.2 kB in the file's footer (its chunk index; the
+blueprint alone is 22 chunks, ~65 kB), hence few entities, each one chunk for a Table I run
+(``BLOCK_ROWS`` rows per chunk); and every row ~20 bytes of row id and two time columns besides
+its values, hence few rows:
+
+- Map frames are the steps at ``MAP_RATE`` Hz of simulation time, and the last step: what a
+  viewer can show (a 2D view redraws far slower than 100 Hz of steps), at a fifth of the bytes
+  of drawing every step and every planner update.
+- The plan-row series (predictions, cost) are drawn at the map frames, as the map's plan:
+  ``plan.parquet`` keeps every row.
+- The plots are *decimated* (needed for the size: the per-step series alone took ~140 kB),
+  losslessly to the eye: :func:`simplify` leaves out the rows that the straight line between
+  their kept neighbours draws within ``PLOT_TOLERANCE`` of the series' range (a pixel of a plot
+  1000 pixels high). The smooth series (information, energy, the constant budget) keep a tenth
+  of their rows or fewer, the noisy estimation errors and predictions nearly all. Every drawn
+  value is the table's, bit for bit, at the step it is drawn at.
+- The filter's own information is drawn only where it differs from the consistent one (bit for
+  bit equal for every planner but OG).
 
 Colours come from :mod:`sensectl.palette`: the planner's own colour (the same as in the
 report's figures) for the plan, the reference paths, the planner's prediction and cost and the
@@ -87,6 +114,8 @@ from sensectl.runresult import RunResult
 __all__ = ["RecordingError", "blueprint", "folder_blueprint", "layout", "view", "write_rrd"]
 
 FloatArray = NDArray[np.float64]
+#: Makes the columns of the rows ``[a, b)`` of one entity (:meth:`_Timeline.send`).
+Columns = Callable[[int, int], Iterable[Any]]
 
 APPLICATION_ID = "sensectl"
 #: Longest prefix (in vertices) of a drawn trail; older vertices are decimated to keep the file
@@ -94,12 +123,16 @@ APPLICATION_ID = "sensectl"
 TRAIL_VERTICES = 100
 #: Rows per ``send_columns`` call (one chunk) of the map entities. ``rerun rrd verify`` (and any
 #: reader that walks a chunk row by row) is quadratic in the rows of a chunk of list-valued
-#: components: 1600 ellipses in one chunk take 3 s to verify, in blocks of 200 rows 0.5 s.
-BLOCK_ROWS = 200
+#: components: 1600 ellipses in one chunk take 3 s to verify, in blocks of 200 rows 0.5 s. At
+#: least the ~210 map frames of a Table I run (~10 s at MAP_RATE): one chunk each (~3 kB saved).
+BLOCK_ROWS = 256
 #: Rate [Hz of simulation time] of the map frames (trails, ellipse, plan): see the docstring.
 MAP_RATE = 20.0
 #: Length [m] of the drawn heading arrows.
 ARROW_LENGTH = 0.5
+#: A plot leaves out the rows a straight line through their kept neighbours draws within this
+#: fraction of the series' range (:func:`simplify`): a pixel of a plot 1000 pixels high.
+PLOT_TOLERANCE = 1e-3
 
 # Colours (sensectl.palette): the roles; the planner's own colour for its plan, its
 # predictions, its cost and the energy it spends.
@@ -294,49 +327,87 @@ class _Timeline:
 
     def __init__(self, rec: rr.RecordingStream, t: FloatArray, steps: NDArray[np.int64]) -> None:
         self.rec = rec
+        self.t = np.asarray(t, dtype=np.float64)
         self.t_ns = time_ns(t).astype("timedelta64[ns]")
         self.steps = np.asarray(steps, dtype=np.int64)
+
+    def rows(self, index: NDArray[np.int64]) -> _Timeline:
+        """The rows ``index`` of this timeline."""
+        return _Timeline(self.rec, self.t[index], self.steps[index])
 
     def __len__(self) -> int:
         return len(self.steps)
 
-    def send(self, entity: str, make: Callable[[int, int], Iterable[Any]]) -> None:
-        """``send_columns`` of the rows ``[a, b)`` made by ``make(a, b)``, BLOCK_ROWS at a time."""
+    def indexes(self, a: int = 0, b: int | None = None) -> list[rr.TimeColumn]:
+        """The time columns of the rows ``[a, b)`` (default: every row)."""
+        return [
+            rr.TimeColumn("sim_time", duration=self.t_ns[a:b]),
+            rr.TimeColumn("step", sequence=self.steps[a:b]),
+        ]
+
+    def send(self, entity: str, *makes: Columns) -> None:
+        """One ``send_columns`` per ``BLOCK_ROWS`` rows ``[a, b)``, of the columns every
+        ``make(a, b)`` makes (the archetypes of one entity share its time columns)."""
         for a in range(0, len(self), BLOCK_ROWS):
             b = min(a + BLOCK_ROWS, len(self))
-            self.rec.send_columns(
-                entity,
-                indexes=[
-                    rr.TimeColumn("sim_time", duration=self.t_ns[a:b]),
-                    rr.TimeColumn("step", sequence=self.steps[a:b]),
-                ],
-                columns=make(a, b),
-            )
+            columns = [column for make in makes for column in make(a, b)]
+            self.rec.send_columns(entity, indexes=self.indexes(a, b), columns=columns)
 
-    def send_arrows(self, entity: str, origins: FloatArray, vectors: FloatArray) -> None:
-        """One arrow per row, ``origins`` and ``vectors`` of shape (rows, 2)."""
-        self.send(
-            entity,
-            lambda a, b: rr.Arrows2D.columns(origins=origins[a:b], vectors=vectors[a:b]),
-        )
 
-    def send_points(self, entity: str, points: FloatArray) -> None:
-        """``k`` points per row, ``points`` of shape (rows, k, 2)."""
-        k = points.shape[1]
-        self.send(
-            entity,
-            lambda a, b: rr.Points2D.columns(positions=points[a:b].reshape(-1, 2)).partition(
-                np.full(b - a, k)
-            ),
-        )
+def _arrows(origins: FloatArray, vectors: FloatArray) -> Columns:
+    """One arrow per row, ``origins`` and ``vectors`` of shape (rows, 2)."""
+    return lambda a, b: rr.Arrows2D.columns(origins=origins[a:b], vectors=vectors[a:b])
 
-    def send_strips(self, entity: str, vertices: FloatArray, lengths: NDArray[np.int64]) -> None:
-        """One line strip per row: row i is ``vertices[offsets[i]:offsets[i + 1]]``."""
-        offsets = np.concatenate([[0], np.cumsum(lengths)])
-        self.send(
-            entity,
-            lambda a, b: _strip_column(vertices[offsets[a] : offsets[b]], lengths[a:b]),
-        )
+
+def _points(points: FloatArray) -> Columns:
+    """``k`` points per row, ``points`` of shape (rows, k, 2)."""
+    k = points.shape[1]
+    return lambda a, b: rr.Points2D.columns(positions=points[a:b].reshape(-1, 2)).partition(
+        np.full(b - a, k, dtype=np.int32)
+    )
+
+
+def _strips(*parts: tuple[FloatArray, NDArray[np.int64]]) -> Columns:
+    """``len(parts)`` line strips per row, in the order of ``parts``.
+
+    Parameters
+    ----------
+    *parts : (vertices, lengths)
+        One strip per row each: ``lengths`` of shape (rows,), ``vertices`` of shape
+        (sum(lengths), 2), row i's strip following row i - 1's.
+    """
+    vertices, lengths = _interleave(parts)  # (rows * m strips): row-major
+    m = len(parts)
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    return lambda a, b: _strip_column(
+        vertices[offsets[a * m] : offsets[b * m]], lengths[a * m : b * m], per_row=m
+    )
+
+
+def _interleave(
+    parts: Sequence[tuple[FloatArray, NDArray[np.int64]]],
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Strips of ``m = len(parts)`` kinds, row-major: row i's strip of each part in turn.
+
+    Returns
+    -------
+    vertices : ndarray, shape (sum(lengths), 2)
+    lengths : ndarray, shape (rows * m,)
+        Strip ``i * m + j`` is row i's strip of part j.
+    """
+    lengths = np.stack([np.asarray(n, dtype=np.int64) for _, n in parts], axis=1)  # (rows, m)
+    if lengths.shape[1] == 1:
+        return np.asarray(parts[0][0], dtype=np.float64), lengths.reshape(-1)
+    # Where each strip starts in the concatenation of the parts' vertices.
+    bases = np.cumsum([0, *(len(v) for v, _ in parts)])[:-1]
+    starts = np.stack(
+        [base + np.cumsum(n) - n for base, n in zip(bases, lengths.T, strict=True)], axis=1
+    ).reshape(-1)
+    flat = lengths.reshape(-1)
+    out_starts = np.cumsum(flat) - flat
+    index = np.repeat(starts - out_starts, flat) + np.arange(int(flat.sum()))
+    every = np.concatenate([np.asarray(v, dtype=np.float64).reshape(-1, 2) for v, _ in parts])
+    return every[index], flat
 
 
 def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]) -> None:
@@ -345,9 +416,6 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
     n = len(t)
     per_step = _Timeline(rec, t, np.arange(n))
     t_plan = np.asarray(plan["t"], dtype=np.float64)
-    # A plan row happens during the last step that started at or before it.
-    step_of_row = np.clip(np.searchsorted(t, t_plan + 1e-12, side="right") - 1, 0, n - 1)
-    per_update = _Timeline(rec, t_plan, step_of_row)
     # The map at MAP_RATE (module docstring): each frame shows the latest plan row at or
     # before its step (at t0 the last pre-planning row: the pre-planned path).
     frames = map_frames(t)
@@ -357,94 +425,189 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
     per_plan_frame = _Timeline(rec, t[frames[planned]], frames[planned])
 
     _log_metadata(rec, meta)
-    _log_static_map(rec, result)
     plan_color = _plan_color(result)
+    _log_static_map(rec, result, plan_color)
 
-    # Poses and trails, per map frame.
-    for who, color, xs, ys, th in (
-        ("truth", _TRUTH, ts["x"], ts["y"], ts["theta"]),
-        ("estimate", _ESTIMATE, ts["x_hat"], ts["y_hat"], ts["theta_hat"]),
-    ):
-        xy = np.column_stack([xs, ys])
+    # Per map frame: the poses and trails, the estimate's covariance ellipse, the plan.
+    def pose(xs: FloatArray, ys: FloatArray, th: FloatArray) -> tuple[FloatArray, FloatArray]:
         heading = ARROW_LENGTH * np.column_stack([np.cos(th), np.sin(th)])
-        per_frame.send_arrows(f"map/{who}/pose", xy[frames], heading[frames])
-        rec.log(f"map/{who}/pose", rr.Arrows2D.from_fields(colors=color, radii=0.03), static=True)
-        per_frame.send_strips(f"map/{who}/trail", *_trails(xy, frames))
-        rec.log(
-            f"map/{who}/trail", rr.LineStrips2D.from_fields(colors=color, radii=0.015), static=True
-        )
+        return np.column_stack([xs, ys]), heading
 
+    xy, heading = pose(ts["x"], ts["y"], ts["theta"])
+    per_frame.send("map/truth", _arrows(xy[frames], heading[frames]), _strips(_trails(xy, frames)))
+    xy, heading = pose(ts["x_hat"], ts["y_hat"], ts["theta_hat"])
     ellipses = covariance_ellipses(
         ts["x_hat"][frames], ts["y_hat"][frames], ts["P_xx"][frames], ts["P_xy"][frames],
         ts["P_yy"][frames],
+    )  # fmt: skip
+    per_frame.send(
+        "map/estimate",
+        _arrows(xy[frames], heading[frames]),
+        _strips(_trails(xy, frames), _flat(ellipses)),
     )
-    per_frame.send_strips("map/estimate/covariance", *_flat(ellipses))
-    rec.log(
-        "map/estimate/covariance",
-        rr.LineStrips2D.from_fields(
-            colors=_COVARIANCE, radii=0.01, labels="3σ position covariance", show_labels=False
-        ),
-        static=True,
-    )
-
-    # The plan, per planner update.
     n_ctrl = result.final_ctrl.shape[0]
     ctrl = plan_control_points(plan, n_ctrl)[latest[planned]]  # (frames with a plan, N, 2)
-    per_plan_frame.send_strips(
-        "map/plan/spline", *_flat(sample_splines(result.knots, result.degree, ctrl))
-    )
-    rec.log("map/plan/spline", rr.LineStrips2D.from_fields(colors=plan_color, radii=0.02),
-            static=True)
-    per_plan_frame.send_points("map/plan/control_points", ctrl)
-    rec.log(
-        "map/plan/control_points", rr.Points2D.from_fields(colors=plan_color, radii=0.08),
-        static=True,
-    )
-    per_plan_frame.send_strips("map/plan/control_polygon", *_flat(ctrl))
-    rec.log(
-        "map/plan/control_polygon",
-        rr.LineStrips2D.from_fields(colors=(*plan_color, 110), radii=0.008),
-        static=True,
-    )
+    splines = sample_splines(result.knots, result.degree, ctrl)
+    per_plan_frame.send("map/plan", _strips(_flat(splines), _flat(ctrl)), _points(ctrl))
 
-    # Time series (one list<f64> per row: cheap to read back, sent whole).
-    err_theta = wrap_angle(ts["theta_hat"] - ts["theta"])
-    ends = np.unique([0, n - 1]) if n else np.zeros(0, dtype=np.int64)  # a constant: 2 rows
-    per_end = _Timeline(rec, t[ends], ends)
-    series: list[tuple[str, str, tuple[int, int, int], Any, _Timeline]] = []
+    # Time series (module docstring): one entity per plot and rate, its series side by side in
+    # each row (one list<f64> per row: cheap to read back), the rows simplify() keeps.
     for which in ("min", "max"):
-        series += [
-            (f"plots/info_lambda_{which}/consistent", f"λ_{which}(P⁻¹) consistent", _TRUTH,
-             ts[f"info_lambda_{which}"], per_step),
-            (f"plots/info_lambda_{which}/filter", f"λ_{which}(P⁻¹) filter", _ESTIMATE,
-             ts[f"filter_info_lambda_{which}"], per_step),
-            (f"plots/info_lambda_{which}/predicted", f"λ_{which} predicted by the planner",
-             plan_color, plan[f"pred_lambda_{which}"], per_update),
-        ]  # fmt: skip
-    series += [
-        ("plots/error/x", "x̂ − x [m]", _ERR_X, ts["x_hat"] - ts["x"], per_step),
-        ("plots/error/y", "ŷ − y [m]", _ERR_Y, ts["y_hat"] - ts["y"], per_step),
-        ("plots/error/theta", "θ̂ − θ [rad]", _ERR_THETA, err_theta, per_step),
-        ("plots/energy/spent", "energy spent", plan_color, ts["energy"], per_step),
-        ("plots/energy/budget", "budget Ē", _GREY, np.full(len(ends), float(result.energy_budget)),
-         per_end),
-    ]  # fmt: skip
+        consistent = np.asarray(ts[f"info_lambda_{which}"], dtype=np.float64)
+        own = np.asarray(ts[f"filter_info_lambda_{which}"], dtype=np.float64)
+        drawn = filter_rows(consistent, own)
+        _send_series(
+            rec, f"plots/info_lambda_{which}/estimate", per_step,
+            np.column_stack([consistent, own]),
+            [f"λ_{which}(P⁻¹) consistent", f"λ_{which}(P⁻¹) filter"], [_TRUTH, _ESTIMATE],
+            drawn=np.column_stack([np.ones(n, dtype=bool), drawn]),
+        )  # fmt: skip
+        if _has_finite(plan, f"pred_lambda_{which}"):
+            _send_series(
+                rec, f"plots/info_lambda_{which}/predicted", per_plan_frame,
+                np.asarray(plan[f"pred_lambda_{which}"], dtype=np.float64)[latest[planned]],
+                [f"λ_{which} predicted by the planner"], [plan_color],
+            )  # fmt: skip
+    err_theta = wrap_angle(ts["theta_hat"] - ts["theta"])
+    _send_series(
+        rec, "plots/error/estimate", per_step,
+        np.column_stack([ts["x_hat"] - ts["x"], ts["y_hat"] - ts["y"], err_theta]),
+        ["x̂ − x [m]", "ŷ − y [m]", "θ̂ − θ [rad]"], [_ERR_X, _ERR_Y, _ERR_THETA],
+    )  # fmt: skip
+    _send_series(
+        rec, "plots/energy/spent", per_step,
+        np.column_stack([ts["energy"], np.full(n, float(result.energy_budget))]),
+        ["energy spent", "budget Ē"], [plan_color, _GREY],
+    )  # fmt: skip
     if _has_cost(result):
-        series.append(("plots/planner/cost", "planner cost", plan_color, plan["cost"],
-                       per_update))
-    for entity, name, color, values, timeline in series:
-        values = np.asarray(values, dtype=np.float64)
-        if timeline is per_update and not np.isfinite(values).any():
-            continue  # e.g. the predictions of the random planner
-        rec.send_columns(
-            entity,
-            indexes=[
-                rr.TimeColumn("sim_time", duration=timeline.t_ns),
-                rr.TimeColumn("step", sequence=timeline.steps),
-            ],
-            columns=rr.Scalars.columns(scalars=values),
-        )
-        rec.log(entity, rr.SeriesLines(names=name, colors=color), static=True)
+        _send_series(
+            rec, "plots/planner/cost", per_plan_frame,
+            np.asarray(plan["cost"], dtype=np.float64)[latest[planned]], ["planner cost"],
+            [plan_color],
+        )  # fmt: skip
+
+
+def filter_rows(consistent: FloatArray, own: FloatArray) -> NDArray[np.bool_]:
+    """The steps at which the filter's own information is drawn beside the consistent one.
+
+    Where the two differ bit for bit (OG's filter ignores the process noise: nearly every
+    step), and then also the first step: the viewer takes a plot's number of series from its
+    first row. None when they are equal at every step (every other planner: the line would
+    hide under the consistent one).
+
+    Parameters
+    ----------
+    consistent, own : ndarray, shape (n,)
+        ``info_lambda_*`` and ``filter_info_lambda_*``.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    a = np.ascontiguousarray(consistent, dtype=np.float64).view(np.int64)
+    b = np.ascontiguousarray(own, dtype=np.float64).view(np.int64)
+    drawn: NDArray[np.bool_] = a != b
+    if drawn.any():
+        drawn[0] = True
+    return drawn
+
+
+def simplify(
+    t: FloatArray, values: FloatArray, tolerance: float = PLOT_TOLERANCE
+) -> NDArray[np.int64]:
+    """The rows of a plot to draw: Ramer-Douglas-Peucker on the values, over time.
+
+    Keeps the first and the last row, every row with a non-finite value and its neighbours, and
+    the fewest others the recursive split needs for the straight lines between kept rows to
+    pass within ``tolerance`` times the series' range (of its finite values) of every row left
+    out, in each series. A constant series keeps its first and last row; a noisy one nearly
+    every row.
+
+    Parameters
+    ----------
+    t : ndarray, shape (rows,)
+        Non-decreasing times (the plot's horizontal axis).
+    values : ndarray, shape (rows,) or (rows, k)
+        The series, one per column.
+
+    Returns
+    -------
+    ndarray, shape (kept,)
+        Increasing row indices.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    v = _columns(values)
+    finite = np.asarray(np.isfinite(v).all(axis=1), dtype=bool)
+    keep: NDArray[np.bool_] = ~finite
+    keep[1:] |= ~finite[1:] | ~finite[:-1]
+    keep[:-1] |= ~finite[1:]
+    if len(keep):
+        keep[[0, -1]] = True
+    if keep.all() or not finite.any():
+        return np.flatnonzero(keep).astype(np.int64)
+    span = np.ptp(v[finite], axis=0)
+    u = v / np.where(span > 0, span, 1.0)  # each series in units of its range
+    rows = np.arange(len(t))
+    # One vectorised pass per level of the recursion: every segment between consecutive kept
+    # rows (both finite: a non-finite row's neighbours are kept) is split at its row farthest
+    # from the chord, if that is farther than the tolerance.
+    while True:
+        marks = np.flatnonzero(keep)
+        seg = np.clip(np.searchsorted(marks, rows, side="right") - 1, 0, len(marks) - 2)
+        a, b = marks[seg], marks[np.minimum(seg + 1, len(marks) - 1)]
+        dt = t[b] - t[a]
+        w = np.divide(t - t[a], dt, out=np.zeros_like(t), where=dt > 0)
+        with np.errstate(invalid="ignore"):
+            line = u[a] + w[:, None] * (u[b] - u[a])
+            deviation = np.where(keep, -1.0, np.abs(u - line).max(axis=1))
+        new_segment = np.append(True, seg[1:] != seg[:-1])
+        farthest = np.maximum.reduceat(deviation, np.flatnonzero(new_segment))
+        hit = (deviation == farthest[np.cumsum(new_segment) - 1]) & (deviation > tolerance)
+        if not hit.any():
+            return np.flatnonzero(keep).astype(np.int64)
+        first = np.unique(seg[hit], return_index=True)[1]  # one row per segment
+        keep[rows[hit][first]] = True
+
+
+def _columns(values: FloatArray) -> FloatArray:
+    """Series as columns: shape (rows,) -> (rows, 1), (rows, k) as is."""
+    v = np.asarray(values, dtype=np.float64)
+    return v[:, None] if v.ndim == 1 else v
+
+
+def _send_series(
+    rec: rr.RecordingStream,
+    entity: str,
+    timeline: _Timeline,
+    values: FloatArray,
+    names: Sequence[str],
+    colors: Sequence[tuple[int, int, int]],
+    drawn: NDArray[np.bool_] | None = None,
+) -> None:
+    """One plot entity: ``k`` series side by side, at the rows of ``timeline`` that
+    :func:`simplify` keeps; its names and colours static.
+
+    Parameters
+    ----------
+    values : ndarray, shape (rows,) or (rows, k)
+    names, colors : sequence, length k
+        The series' legend names and colours; a series drawn at no row is left out of both.
+    drawn : ndarray of bool, shape (rows, k), optional
+        Where each series is drawn (default: everywhere); a row holds the first
+        ``drawn[i].sum()`` series (series j drawn implies j - 1 drawn), a series missing from a
+        row is a gap in its line.
+    """
+    values = _columns(values)
+    kept = simplify(timeline.t, values)
+    shown = timeline.rows(kept)
+    mask = np.ones(values.shape, dtype=bool) if drawn is None else np.asarray(drawn, dtype=bool)
+    mask = mask[kept]
+    column = rr.Scalars.columns(scalars=values[kept][mask]).partition(
+        mask.sum(axis=1).astype(np.int32)
+    )
+    rec.send_columns(entity, indexes=shown.indexes(), columns=column)
+    k = max(1, int(mask.any(axis=0).sum()))
+    rec.log(entity, rr.SeriesLines(names=list(names[:k]), colors=list(colors[:k])), static=True)
 
 
 def _log_metadata(rec: rr.RecordingStream, meta: Mapping[str, str]) -> None:
@@ -458,47 +621,67 @@ def _log_metadata(rec: rr.RecordingStream, meta: Mapping[str, str]) -> None:
     )
 
 
-#: The map's top-level entities. Rerun's 2D views draw y downwards (image coordinates): each is
-#: mirrored so that y points up, as in the report's figures (hovered values stay the true ones).
-MAP_PARTS = ("map/markers", "map/paths", "map/truth", "map/estimate", "map/plan")
+#: Rerun's 2D views draw y downwards (image coordinates): each of the map's entities is mirrored
+#: (y -> -y) so that y points up, as in the report's figures (hovered values stay the true ones).
+MIRROR_SCALE = (1.0, -1.0, 1.0)
 
 
 def mirror_map(rec: rr.RecordingStream, parts: Sequence[str]) -> None:
     """Mirror the map's top-level entities ``parts`` (y -> -y) so that y points up."""
     for part in parts:
-        rec.log(part, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        rec.log(part, rr.Transform3D(scale=MIRROR_SCALE), static=True)
 
 
-def _log_static_map(rec: rr.RecordingStream, result: RunResult) -> None:
-    mirror_map(rec, MAP_PARTS)
+def _log_static_map(
+    rec: rr.RecordingStream, result: RunResult, plan_color: tuple[int, int, int]
+) -> None:
+    """The map's static part: one chunk per entity, its mirror (:data:`MIRROR_SCALE`) with its
+    static data or the style of its per-frame rows."""
+    mirror = rr.Transform3D(scale=MIRROR_SCALE)
     markers = np.asarray(result.markers, dtype=np.float64).reshape(-1, 2)
+    labels = [f"m{i + 1}" for i in range(len(markers))]
+    rec.log("map/markers", mirror, rr.Points2D(markers, radii=0.15, colors=_MARKER, labels=labels),
+            static=True)  # fmt: skip
+    paths = [result.initial_ctrl, result.preplanned_ctrl, result.final_ctrl]
     rec.log(
-        "map/markers",
-        rr.Points2D(
-            markers,
-            radii=0.15,
-            colors=_MARKER,
-            labels=[f"m{i + 1}" for i in range(len(markers))],
+        "map/paths",
+        mirror,
+        rr.LineStrips2D(
+            list(sample_splines(result.knots, result.degree, np.stack(paths))),
+            radii=0.012,
+            colors=[(*_GREY, 160), (*plan_color, 140), (*plan_color, 255)],
+            labels=["initial path", "preplanned path", "final path"],
+            show_labels=False,  # shown on hover
         ),
         static=True,
     )
-    plan_color = _plan_color(result)
-    for name, ctrl, color in (
-        ("initial", result.initial_ctrl, (*_GREY, 160)),
-        ("preplanned", result.preplanned_ctrl, (*plan_color, 140)),
-        ("final", result.final_ctrl, (*plan_color, 255)),
-    ):
-        rec.log(
-            f"map/paths/{name}",
-            rr.LineStrips2D(
-                [sample_splines(result.knots, result.degree, ctrl)],
-                radii=0.012,
-                colors=color,
-                labels=f"{name} path",
-                show_labels=False,  # shown on hover
-            ),
-            static=True,
-        )
+    rec.log(
+        "map/truth",
+        mirror,
+        rr.Arrows2D.from_fields(colors=_TRUTH, radii=0.03),
+        rr.LineStrips2D.from_fields(colors=_TRUTH, radii=0.015),
+        static=True,
+    )
+    rec.log(
+        "map/estimate",
+        mirror,
+        rr.Arrows2D.from_fields(colors=_ESTIMATE, radii=0.03),
+        rr.LineStrips2D.from_fields(
+            colors=[_ESTIMATE, _COVARIANCE], radii=[0.015, 0.01],
+            labels=["estimated positions", "3σ position covariance"], show_labels=False,
+        ),
+        static=True,
+    )  # fmt: skip
+    rec.log(
+        "map/plan",
+        mirror,
+        rr.LineStrips2D.from_fields(
+            colors=[plan_color, (*plan_color, 110)], radii=[0.02, 0.008],
+            labels=["planned path", "control polygon"], show_labels=False,
+        ),
+        rr.Points2D.from_fields(colors=plan_color, radii=0.08),
+        static=True,
+    )  # fmt: skip
 
 
 def last_of_equal_times(t: FloatArray) -> NDArray[np.int64]:
@@ -560,26 +743,37 @@ def _flat(strips: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
     return strips.reshape(-1, 2), np.full(rows, m, dtype=np.int64)
 
 
-def _strip_column(vertices: FloatArray, lengths: NDArray[np.int64]) -> rr.ComponentColumnList:
-    """One variable-length line strip per row, built as one Arrow array (no per-row Python).
+def _strip_column(
+    vertices: FloatArray, lengths: NDArray[np.int64], per_row: int = 1
+) -> rr.ComponentColumnList:
+    """``per_row`` variable-length line strips per row, built as one Arrow array (no per-row
+    Python).
 
     Parameters
     ----------
     vertices : ndarray, shape (sum(lengths), 2)
-    lengths : ndarray, shape (rows,)
-        Vertices of each row's strip.
+    lengths : ndarray, shape (rows * per_row,)
+        Vertices of each strip, row by row.
     """
     strip_type = rr.components.LineStrip2D.arrow_type()  # list<fixed_size_list<float32, 2>>
     offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]), type=pa.int32())
     flat = pa.array(np.ascontiguousarray(vertices, dtype=np.float32).reshape(-1))
     points = pa.FixedSizeListArray.from_arrays(flat, type=strip_type.value_type)
     strips = pa.ListArray.from_arrays(offsets, points, type=strip_type)
-    return rr.LineStrips2D.columns(strips=strips)  # an Arrow array of the exact type is taken as is
+    column = rr.LineStrips2D.columns(strips=strips)  # an Arrow array of the exact type: as is
+    if per_row == 1:
+        return column
+    return column.partition(np.full(len(lengths) // per_row, per_row, dtype=np.int32))
+
+
+def _has_finite(columns: Mapping[str, Any], key: str) -> bool:
+    """Whether ``columns[key]`` exists and has a finite value (else its plot is left out)."""
+    values = columns.get(key)
+    return values is not None and bool(np.isfinite(np.asarray(values, dtype=np.float64)).any())
 
 
 def _has_cost(result: RunResult) -> bool:
-    cost = result.plan.get("cost")
-    return cost is not None and bool(np.isfinite(np.asarray(cost, dtype=np.float64)).any())
+    return _has_finite(result.plan, "cost")
 
 
 def _map_bounds(result: RunResult) -> tuple[tuple[float, float], tuple[float, float]]:

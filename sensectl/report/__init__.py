@@ -307,7 +307,9 @@ def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame
         "initial guess: dotted grey; in the planner's colour: the path at the start of motion "
         "(thin), the final B-spline (thick), the best local optimum at t0 where it was "
         "computed (dashed); markers: triangles); the estimation errors and λmin(P⁻¹) over "
-        "time, planners overlaid (consistent; the filter's own dotted where it differs).",
+        "time, planners overlaid (consistent; the filter's own dotted where it differs)."
+        + ("" if all(trace.plan is not None for trace in traces) else
+           f" Seed {chosen} was not recorded (--record), so its planned paths are not drawn."),
         options)]
     refs.append(_write_figure(
         work, f"lambda_min_seed{suffix}", lambda w: figures.lambda_seed_figure(traces, w),

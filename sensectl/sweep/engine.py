@@ -93,6 +93,9 @@ class ExecutionReport:
 def write_run(root: Path, task: Task, outcome: Outcome, *, progress: Progress) -> dict[str, Any]:
     """Write one finished run below ``root``; ``summary.json`` last. Returns its row.
 
+    Every run gets ``timeseries.parquet`` (and ``optimum.parquet`` when it has one); a recorded
+    run (a :class:`Recorded` outcome) also ``plan.parquet`` and its recordings.
+
     Any leftover of an earlier, interrupted write of this run (no ``summary.json``) is removed
     first. Every file is written atomically (temporary file + rename). A recorder failure is
     reported through ``progress.note`` but does not fail the run: its numbers are sound.
@@ -102,6 +105,7 @@ def write_run(root: Path, task: Task, outcome: Outcome, *, progress: Progress) -
         shutil.rmtree(path)
     _make_below(root, path)
     files: dict[str, bytes] = {}
+    recorded = isinstance(outcome, Recorded)
     if isinstance(outcome, Recorded):
         files = outcome.files
         if outcome.warning:
@@ -109,7 +113,8 @@ def write_run(root: Path, task: Task, outcome: Outcome, *, progress: Progress) -
         outcome = outcome.result
     if isinstance(outcome, RunResult):
         results.atomic_write_columns(path / results.TIMESERIES, outcome.timeseries)
-        results.atomic_write_columns(path / results.PLAN, outcome.plan)
+        if recorded:  # the plan history is part of a run's record (``--record``)
+            results.atomic_write_columns(path / results.PLAN, outcome.plan)
         if outcome.optimum is not None:
             results.atomic_write_columns(path / results.OPTIMUM, outcome.optimum)
         for name, data in files.items():
@@ -129,6 +134,13 @@ def _make_below(root: Path, path: Path) -> None:
     for part in path.relative_to(root).parts:
         current = current / part
         current.mkdir(exist_ok=True)
+
+
+def _lacks_record(run: Path, row: dict[str, Any]) -> bool:
+    """Whether the finished run in ``run`` (summary ``row``) has no record: a run that produced
+    a result writes ``plan.parquet`` exactly when it is recorded (a failed run has nothing to
+    record)."""
+    return row.get("status") != "failed" and not (run / results.PLAN).exists()
 
 
 def _done_row(task: Task, root: Path, progress: Progress) -> dict[str, Any] | None:
@@ -169,11 +181,13 @@ def execute(
 
     Parameters
     ----------
-    tasks : every task of the sweep; those with a ``summary.json`` below ``root`` are skipped.
+    tasks : every task of the sweep; those with a ``summary.json`` below ``root`` are skipped,
+        unless they are to be recorded and were not (they run again: the same numbers).
     root : the results folder (locked by the caller).
     make : builds the executor, only when some task remains.
-    record : recordings (``sensectl.recording``) for each run (``True``), none (``False``), or
-        for the runs of these seed indices (a set), encoded by the workers
+    record : which runs keep their record, the plan history (``plan.parquet``) and the
+        recordings (``sensectl.recording``): every run (``True``), none (``False``), or the runs
+        of these seed indices (a set); encoded by the workers
         (:func:`~sensectl.sweep.worker.record_in_worker`) and written here.
     metadata : string metadata for the recordings (scenario, digest, ...).
     progress : where to report; silent by default.
@@ -188,19 +202,25 @@ def execute(
     """
     progress = progress or SilentProgress()
     meta = metadata or {}
-    if record is True:
-        worker = functools.partial(record_in_worker, worker, meta)
-    elif record:
-        worker = functools.partial(record_in_worker, worker, meta, seeds=frozenset(record))
+    seeds = None if record is True else frozenset(record or ())
+    worker = functools.partial(record_in_worker, worker, meta, seeds=seeds)
     report = ExecutionReport(total=len(tasks))
     todo: deque[Task] = deque()
+    unrecorded: list[Task] = []  # finished, but without the record asked for now
     for task in tasks:
         row = _done_row(task, root, progress)
+        if row is not None and (seeds is None or task.seed in seeds) and _lacks_record(
+                task.run_dir(root), row):
+            unrecorded.append(task)
+            row = None
         if row is None:
             todo.append(task)
         else:
             report.skipped += 1
             _count(report, task, row)
+    if unrecorded:
+        progress.note(f"recording {len(unrecorded)} finished run(s) that were run without "
+                      f"their record (--record): running them again (the same numbers)")
     progress.start(report.total, report.skipped)
     if not todo:
         progress.stop()

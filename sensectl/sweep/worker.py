@@ -10,6 +10,7 @@ A worker never writes files: only the parent does (:func:`sensectl.sweep.engine.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import signal
@@ -58,16 +59,20 @@ def record_in_worker(
     worker: Callable[[Task], Outcome], metadata: dict[str, str], task: Task,
     seeds: frozenset[int] | None = None,
 ) -> Outcome:
-    """Worker: ``worker(task)``, then the run's recordings encoded where it ran (only for the
-    seed indices ``seeds``, when given).
+    """Worker: ``worker(task)``, then, for a recorded run (seed index in ``seeds``; every run
+    when ``seeds`` is None), its recordings encoded where it ran; an unrecorded run comes back
+    without its plan history (``plan`` empty: the parent writes no ``plan.parquet``, and the
+    table does not travel).
 
     Encoding (~0.06 s a run) then runs in parallel on the workers instead of one after another
     in the parent; the bytes travel back with the result, so workers on other machines (Dask)
     need no access to the results folder. A recorder failure becomes ``Recorded.warning``.
     """
     outcome = worker(task)
-    if not isinstance(outcome, RunResult) or (seeds is not None and task.seed not in seeds):
+    if not isinstance(outcome, RunResult):
         return outcome
+    if seeds is not None and task.seed not in seeds:
+        return dataclasses.replace(outcome, plan={}) if outcome.plan else outcome
     try:
         from sensectl.recording import encode_recordings
 

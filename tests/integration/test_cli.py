@@ -276,13 +276,15 @@ def test_report_rejects_what_is_not_a_results_folder(tmp_path: Path) -> None:
 
 
 def _recorded(out: Path) -> dict[tuple[str, int], bool]:
-    """(planner, seed) -> whether the run folder holds both recordings (and every table)."""
+    """(planner, seed) -> whether the run is recorded: both recordings and the plan history;
+    an unrecorded run has its time series but none of the three."""
     found = {}
+    record = {"recording.rrd", "recording.mcap", "plan.parquet"}
     for summary in (out / "runs").rglob("summary.json"):
         names = {p.name for p in summary.parent.iterdir()}
-        assert {"timeseries.parquet", "plan.parquet"} <= names  # tables for every run
-        both = {"recording.rrd", "recording.mcap"} <= names
-        assert both or not names & {"recording.rrd", "recording.mcap"}
+        assert "timeseries.parquet" in names  # every run
+        both = record <= names
+        assert both or not names & record
         found[(summary.parent.parent.name, int(summary.parent.name.removeprefix("seed-")))] = both
     return found
 
@@ -307,6 +309,17 @@ def test_sweep_records_the_first_seeds_as_the_scenario_says(tmp_path: Path) -> N
                     "--out", out_all)
     assert result.exit_code == 0, result.output
     assert _recorded(out_all) == {("random", 2): True}
+
+    # asking for more records later re-runs only the runs without one, with the same numbers
+    before = pd.read_parquet(out / "summary.parquet")
+    result = invoke("sweep", scenario, "--seeds", "3", "--jobs", "2", "--record", "all",
+                    "--out", out)
+    assert result.exit_code == 0, result.output
+    assert "recording 6 finished run(s)" in result.output
+    assert all(_recorded(out).values()) and len(_recorded(out)) == 9
+    after = pd.read_parquet(out / "summary.parquet")
+    timing = [c for c in before.columns if c.endswith("_s") or c == "ms_per_iteration"]
+    pd.testing.assert_frame_equal(before.drop(columns=timing), after.drop(columns=timing))
 
 
 @pytest.mark.parametrize(

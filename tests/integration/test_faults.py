@@ -251,7 +251,7 @@ def inject_full_disk(monkeypatch: pytest.MonkeyPatch, out: Path, code: int,
     def filling(path: Path) -> Iterator[Path]:
         with real(path) as tmp:
             yield tmp
-            if (full[0] and out / results.RUNS in path.parents and path.name == results.PLAN
+            if (full[0] and out / results.RUNS in path.parents and path.name == results.TIMESERIES
                     and finished(out) >= after):
                 raise OSError(code, os.strerror(code))
 

@@ -9,7 +9,6 @@ closed-loop run when ``sensectl.simulate.run`` exists.
 
 from __future__ import annotations
 
-import json
 import math
 import shutil
 import subprocess
@@ -23,7 +22,6 @@ import pytest
 from scipy.interpolate import BSpline
 
 from sensectl.runresult import (
-    BELIEF_COLUMNS,
     SUMMARY_COLUMNS,
     RunResult,
     plan_columns,
@@ -133,11 +131,9 @@ def synthetic_result(
     blend = np.concatenate([np.linspace(0.0, 0.5, n_preplan), 0.5 + 0.5 * s])
     ctrl = initial[None] + blend[:, None, None] * (final - initial)[None]
     step_of = np.concatenate([np.zeros(n_preplan, dtype=int), np.arange(n_steps)])
-    plan: dict[str, np.ndarray] = {"t": t_plan, "s": np.concatenate([np.zeros(n_preplan), s])}
+    plan: dict[str, np.ndarray] = {"t": t_plan}
     plan.update({f"ctrl_x_{j + 1}": ctrl[:, j, 0] for j in range(n_ctrl)})
     plan.update({f"ctrl_y_{j + 1}": ctrl[:, j, 1] for j in range(n_ctrl)})
-    for key in BELIEF_COLUMNS:
-        plan[key] = ts[key][step_of]
     plan["pred_lambda_min"] = 1.5 * info[step_of, 0]
     plan["pred_lambda_max"] = 1.5 * info[step_of, -1]
     plan["cost"] = -np.log(plan["pred_lambda_min"])
@@ -236,6 +232,42 @@ def _time_ns(batches: list[Any]) -> np.ndarray:
     return np.sort(table.column("sim_time").cast(pa.int64()).to_numpy())
 
 
+def _names(batches: list[Any]) -> list[str]:
+    """The legend names of a plot entity (its static SeriesLines)."""
+    (style,) = [b for b in batches if "SeriesLines:names" in b.column_names]
+    (names,) = style.column("SeriesLines:names").to_pylist()
+    return list(names)
+
+
+def _assert_plot(
+    batches: list[Any], t: np.ndarray, table: np.ndarray, drawn: np.ndarray | None = None
+) -> np.ndarray:
+    """A plot entity draws ``table`` (shape (rows,) or (rows, k): a series per column, at the
+    times ``t``) at some of its rows: the first and the last, every value the table's bit for
+    bit, and the straight lines between them within ``PLOT_TOLERANCE`` of each series' range of
+    every row left out. ``drawn`` (rows, k): where each series is drawn (default: everywhere).
+
+    Returns the drawn rows (steps, increasing)."""
+    from sensectl.recording.rerun import PLOT_TOLERANCE
+
+    table = np.asarray(table, dtype=np.float64).reshape(len(t), -1)
+    mask = np.ones(table.shape, dtype=bool) if drawn is None else drawn
+    steps = np.array(_column(batches, "step"), dtype=np.int64)
+    values = _column(batches, "Scalars:scalars")
+    index = np.searchsorted(_ns(t), _time_ns(batches))  # the table rows drawn
+    assert np.array_equal(_ns(t[index]), _time_ns(batches)) and np.all(np.diff(steps) > 0)
+    assert index[0] == 0 and index[-1] == len(t) - 1
+    assert [len(v) for v in values] == mask[index].sum(axis=1).tolist()
+    np.testing.assert_array_equal(np.concatenate(values), table[index][mask[index]])
+    finite = np.isfinite(table).all(axis=1)  # drawn with both neighbours: no line to check
+    for j in range(table.shape[1]):
+        line = np.interp(t, t[index], table[index, j])
+        span = float(np.ptp(table[finite, j])) if finite.any() else 0.0
+        error = np.abs(line - table[:, j])[finite & np.isfinite(line)]
+        assert np.all(error <= PLOT_TOLERANCE * span * (1 + 1e-9) + 1e-12)
+    return steps
+
+
 def test_rrd_entities_timelines_and_values(run_dir: Path, result: RunResult) -> None:
     from rerun.chunk import RrdReader
 
@@ -247,129 +279,124 @@ def test_rrd_entities_timelines_and_values(run_dir: Path, result: RunResult) -> 
     assert entry.recording_id == recording_id(recording_metadata(result, METADATA))
 
     data = _read_rrd(path)
-    expected = {
+    drawn_entities = {
         "/map/markers",
-        "/map/paths/initial",
-        "/map/paths/preplanned",
-        "/map/paths/final",
-        "/map/truth/pose",
-        "/map/truth/trail",
-        "/map/estimate/pose",
-        "/map/estimate/trail",
-        "/map/estimate/covariance",
-        "/map/plan/spline",
-        "/map/plan/control_points",
-        "/map/plan/control_polygon",
-        "/plots/info_lambda_min/consistent",
-        "/plots/info_lambda_min/filter",
+        "/map/paths",
+        "/map/truth",
+        "/map/estimate",
+        "/map/plan",
+        "/plots/info_lambda_min/estimate",
         "/plots/info_lambda_min/predicted",
-        "/plots/info_lambda_max/consistent",
-        "/plots/info_lambda_max/filter",
+        "/plots/info_lambda_max/estimate",
         "/plots/info_lambda_max/predicted",
-        "/plots/error/x",
-        "/plots/error/y",
-        "/plots/error/theta",
+        "/plots/error/estimate",
         "/plots/energy/spent",
-        "/plots/energy/budget",
         "/plots/planner/cost",
-        "/metadata",
-        "/__properties/sensectl",
     }
-    assert expected <= set(data), sorted(expected - set(data))
-    # Bulk columns: a few chunks per entity (blocks of rows), never one per step or so.
-    most_rows = max(len(result.timeseries["t"]), len(result.plan["t"]))
-    limit = -(-most_rows // 100) + 1  # + the static style chunk
-    assert max(len(v) for k, v in data.items() if k.startswith(("/map", "/plots"))) <= limit
+    assert {k for k in data if k.startswith(("/map", "/plots"))} == drawn_entities
+    assert {"/metadata", "/__properties/sensectl"} <= set(data)
+
+    from sensectl.recording.rerun import BLOCK_ROWS, MAP_RATE, map_frames
 
     ts, plan = result.timeseries, result.plan
     n, rows = len(ts["t"]), len(plan["t"])
-    t_ns = _time_ns(data["/plots/info_lambda_min/consistent"])
-    assert t_ns[0] == 0
-    assert abs(int(t_ns[-1]) - int(_ns(ts["t"][-1]))) <= ATOL_NS  # span = the run's duration
-    np.testing.assert_allclose(t_ns, _ns(ts["t"]), atol=ATOL_NS, rtol=0)
-    steps = _column(data["/plots/info_lambda_min/consistent"], "step")
-    assert steps == list(range(n))
+    frames = map_frames(ts["t"])
+    # Few chunks (each costs ~3 kB): a plot is one chunk of rows and one of style; a map part
+    # one per BLOCK_ROWS frames and one static (its mirror and style); the static parts one.
+    chunks = {k: len(v) for k, v in data.items() if k in drawn_entities}
+    per_frame = -(-len(frames) // BLOCK_ROWS) + 1
+    assert chunks == {k: 2 if k.startswith("/plots") else 1 if k in {"/map/markers", "/map/paths"}
+                      else per_frame for k in drawn_entities}  # fmt: skip
 
-    scalars = "Scalars:scalars"
-    lam = np.array(_column(data["/plots/info_lambda_min/consistent"], scalars))[:, 0]
-    np.testing.assert_allclose(lam, ts["info_lambda_min"], rtol=RTOL_F64)
-    lam_f = np.array(_column(data["/plots/info_lambda_max/filter"], scalars))[:, 0]
-    np.testing.assert_allclose(lam_f, ts["filter_info_lambda_max"], rtol=RTOL_F64)
-    err_theta = np.array(_column(data["/plots/error/theta"], scalars))[:, 0]
+    # The plots: each value the table's, bit for bit, at the rows drawn (the first, the last,
+    # and those simplify() keeps); the span is the run's duration.
+    t_ns = _time_ns(data["/plots/error/estimate"])
+    assert t_ns[0] == 0
+    assert abs(int(t_ns[-1]) - int(_ns(ts["t"][-1]))) <= ATOL_NS
+    lam = np.column_stack([ts["info_lambda_min"], ts["filter_info_lambda_min"]])
+    _assert_plot(data["/plots/info_lambda_min/estimate"], ts["t"], lam)  # the filter differs
+    lam = np.column_stack([ts["info_lambda_max"], ts["filter_info_lambda_max"]])
+    _assert_plot(data["/plots/info_lambda_max/estimate"], ts["t"], lam)
     wrapped = (ts["theta_hat"] - ts["theta"] + np.pi) % (2 * np.pi) - np.pi
-    np.testing.assert_allclose(err_theta, wrapped, rtol=RTOL_F64, atol=1e-15)
-    assert np.all(np.abs(err_theta) <= np.pi)
-    cost = np.array(_column(data["/plots/planner/cost"], scalars))[:, 0]
-    np.testing.assert_allclose(cost, plan["cost"], rtol=RTOL_F64)
-    budget = np.array(_column(data["/plots/energy/budget"], scalars))[:, 0]
-    assert np.all(budget == result.energy_budget) and len(budget) == 2  # a constant: 2 rows
-    np.testing.assert_allclose(_time_ns(data["/plots/energy/budget"]), _ns(ts["t"][[0, -1]]),
-                               atol=ATOL_NS)
+    errors = np.column_stack([ts["x_hat"] - ts["x"], ts["y_hat"] - ts["y"], wrapped])
+    drawn = _assert_plot(data["/plots/error/estimate"], ts["t"], errors)
+    assert len(drawn) > n // 2  # noisy: most steps drawn
+    assert np.all(np.abs(errors[drawn, 2]) <= np.pi)
+    energy = np.column_stack([ts["energy"], np.full(n, result.energy_budget)])
+    drawn = _assert_plot(data["/plots/energy/spent"], ts["t"], energy)
+    assert len(drawn) < n // 10  # smooth: a few rows draw it
+    assert _names(data["/plots/energy/spent"]) == ["energy spent", "budget Ē"]
+    assert _names(data["/plots/error/estimate"]) == ["x̂ − x [m]", "ŷ − y [m]", "θ̂ − θ [rad]"]
 
     # The map at MAP_RATE: frames are every k-th step from 0, and the last, on both timelines.
-    from sensectl.recording.rerun import MAP_RATE, map_frames
-
-    frames = map_frames(ts["t"])
     every = max(1, round(1.0 / (MAP_RATE * float(np.median(np.diff(ts["t"]))))))
     assert frames.tolist() == sorted({*range(0, n, every), n - 1}) and len(frames) < n
-    assert _column(data["/map/truth/pose"], "step") == frames.tolist()
-    np.testing.assert_allclose(_time_ns(data["/map/truth/pose"]), _ns(ts["t"][frames]),
-                               atol=ATOL_NS)
-    origins = np.array(_column(data["/map/truth/pose"], "Arrows2D:origins"))[:, 0, :]
-    np.testing.assert_allclose(
-        origins, np.column_stack([ts["x"], ts["y"]])[frames], rtol=RTOL_F32, atol=ATOL_F32
-    )
-    est = np.array(_column(data["/map/estimate/pose"], "Arrows2D:origins"))[:, 0, :]
-    np.testing.assert_allclose(
-        est, np.column_stack([ts["x_hat"], ts["y_hat"]])[frames], rtol=RTOL_F32, atol=ATOL_F32
-    )
+    for part in ("/map/truth", "/map/estimate", "/map/plan"):
+        assert _column(data[part], "step") == frames.tolist()
+        np.testing.assert_allclose(_time_ns(data[part]), _ns(ts["t"][frames]), atol=ATOL_NS)
+    for part, sx in (("/map/truth", ""), ("/map/estimate", "_hat")):
+        xy = np.column_stack([ts["x" + sx], ts["y" + sx]])
+        origins = np.array(_column(data[part], "Arrows2D:origins"))[:, 0, :]
+        np.testing.assert_allclose(origins, xy[frames], rtol=RTOL_F32, atol=ATOL_F32)
+        # Every trail (a part's first strip) ends at the current position, starts at the first.
+        trails = _column(data[part], "LineStrips2D:strips")
+        assert len(trails) == len(frames)
+        assert {len(row) for row in trails} == {1 if part == "/map/truth" else 2}
+        for k in (0, 1, len(frames) // 2, len(frames) - 1):
+            strip = np.array(trails[k][0])
+            np.testing.assert_allclose(strip[-1], xy[frames[k]], rtol=RTOL_F32, atol=ATOL_F32)
+            np.testing.assert_allclose(strip[0], xy[0], rtol=RTOL_F32, atol=ATOL_F32)
+            assert len(strip) <= 101
 
-    # Every trail ends at the current position and starts at the first one.
-    trails = _column(data["/map/truth/trail"], "LineStrips2D:strips")
-    assert len(trails) == len(frames)
-    for k in (0, 1, len(frames) // 2, len(frames) - 1):
-        i = frames[k]
-        strip = np.array(trails[k][0])
-        np.testing.assert_allclose(
-            strip[-1], [ts["x"][i], ts["y"][i]], rtol=RTOL_F32, atol=ATOL_F32
-        )
-        np.testing.assert_allclose(strip[0], [ts["x"][0], ts["y"][0]], rtol=RTOL_F32, atol=ATOL_F32)
-        assert len(strip) <= 101
+    # Ellipses (the estimate's second strip): closed, on the 3-sigma level set of P's position
+    # block.
+    from sensectl.recording import ELLIPSE_POINTS, SPLINE_SAMPLES
 
-    # Ellipses: closed, and on the 3-sigma level set of the position covariance.
-    ellipses = _column(data["/map/estimate/covariance"], "LineStrips2D:strips")
-    assert len(ellipses) == len(frames)
+    ellipses = _column(data["/map/estimate"], "LineStrips2D:strips")
     for k in (0, len(frames) // 3, len(frames) - 1):
         i = frames[k]
-        pts = np.array(ellipses[k][0], dtype=np.float64)
+        pts = np.array(ellipses[k][1], dtype=np.float64)
+        assert len(pts) == ELLIPSE_POINTS + 1
         np.testing.assert_allclose(pts[0], pts[-1], atol=ATOL_F32)
         cov = np.array([[ts["P_xx"][i], ts["P_xy"][i]], [ts["P_xy"][i], ts["P_yy"][i]]])
         d = pts - [ts["x_hat"][i], ts["y_hat"][i]]
         m2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d)
         np.testing.assert_allclose(m2, 9.0, rtol=1e-4)  # float32 vertices
 
-    # Plan: one spline per map frame, of the latest plan row at or before it (at t0 the last
-    # pre-planning row: the pre-planned path), on the B-spline of its control points.
+    # Plan: per map frame, the latest plan row at or before it (at t0 the last pre-planning
+    # row: the pre-planned path): its B-spline, its control polygon, its control points.
     shown = np.searchsorted(plan["t"], ts["t"][frames] + 1e-12, side="right") - 1
     assert shown[0] == int(np.sum(plan["t"] == 0.0)) - 1 and len(shown) < rows
-    splines = _column(data["/map/plan/spline"], "LineStrips2D:strips")
-    assert len(splines) == len(shown)
-    np.testing.assert_allclose(
-        _time_ns(data["/map/plan/spline"]), _ns(ts["t"][frames]), atol=ATOL_NS
-    )
+    strips = _column(data["/map/plan"], "LineStrips2D:strips")
+    ctrl_pts = _column(data["/map/plan"], "Points2D:positions")
+    assert len(strips) == len(ctrl_pts) == len(shown)
     n_ctrl = result.final_ctrl.shape[0]
     for k in (0, len(shown) // 2, len(shown) - 1):
         r = shown[k]
         ctrl = np.array(
             [[plan[f"ctrl_x_{j + 1}"][r], plan[f"ctrl_y_{j + 1}"][r]] for j in range(n_ctrl)]
         )
-        pts = np.array(splines[k][0])
-        ref = BSpline(result.knots, ctrl, result.degree)(np.linspace(0, 1, len(pts)))
-        np.testing.assert_allclose(pts, ref, rtol=RTOL_F32, atol=ATOL_F32)
-    ctrl_pts = _column(data["/map/plan/control_points"], "Points2D:positions")
-    assert len(ctrl_pts) == len(shown) and all(len(p) == n_ctrl for p in ctrl_pts)
-    # the plots keep every plan row
-    assert len(_column(data["/plots/planner/cost"], "Scalars:scalars")) == rows
+        spline, polygon = (np.array(strip) for strip in strips[k])
+        assert len(spline) == SPLINE_SAMPLES
+        ref = BSpline(result.knots, ctrl, result.degree)(np.linspace(0, 1, len(spline)))
+        np.testing.assert_allclose(spline, ref, rtol=RTOL_F32, atol=ATOL_F32)
+        np.testing.assert_allclose(polygon, ctrl, rtol=RTOL_F32, atol=ATOL_F32)
+        np.testing.assert_allclose(ctrl_pts[k], ctrl, rtol=RTOL_F32, atol=ATOL_F32)
+    # The plan-row plots at the map frames too (plan.parquet keeps every row).
+    for key, entity in (("pred_lambda_min", "/plots/info_lambda_min/predicted"),
+                        ("pred_lambda_max", "/plots/info_lambda_max/predicted"),
+                        ("cost", "/plots/planner/cost")):  # fmt: skip
+        drawn = _assert_plot(data[entity], ts["t"][frames], plan[key][shown])
+        assert set(drawn) <= set(frames.tolist())
+
+    # The reference paths: one static entity, three strips (initial, preplanned, final).
+    (paths,) = data["/map/paths"]
+    (strips,) = paths.column("LineStrips2D:strips").to_pylist()
+    assert len(strips) == 3
+    for strip, ctrl in zip(strips, (result.initial_ctrl, result.preplanned_ctrl,
+                                    result.final_ctrl), strict=True):  # fmt: skip
+        ref = BSpline(result.knots, ctrl, result.degree)(np.linspace(0, 1, len(strip)))
+        np.testing.assert_allclose(strip, ref, rtol=RTOL_F32, atol=ATOL_F32)
 
     # Metadata: recording property and a static text document.
     (prop,) = data["/__properties/sensectl"]
@@ -399,6 +426,106 @@ def test_rrd_embeds_blueprint(run_dir: Path) -> None:
 def test_rerun_cli_verifies_rrd(run_dir: Path) -> None:
     proc = _rerun_cli_check("rrd", "verify", run_dir / "recording.rrd")
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+@pytest.mark.parametrize("differs", ["nowhere", "everywhere", "at-some-steps"])
+def test_rrd_draws_the_filter_only_where_it_differs(tmp_path: Path, differs: str) -> None:
+    """The filter's own information equals the consistent one bit for bit for every planner
+    but OG: then it is not drawn (one series, one name); else beside it where they differ, and
+    at the first step (the viewer counts a plot's series from its first row)."""
+    from sensectl.recording.rerun import write_rrd
+
+    res = synthetic_result(n_steps=300, planner="og" if differs == "everywhere" else "cre")
+    ts = res.timeseries
+    n = len(ts["t"])
+    steps = {"nowhere": np.zeros(n, bool), "everywhere": np.ones(n, bool),
+             "at-some-steps": (np.arange(n) >= 100) & (np.arange(n) < 150)}[differs]  # fmt: skip
+    for which in ("min", "max"):
+        key = f"info_lambda_{which}"
+        ts["filter_" + key] = np.where(steps, ts["filter_" + key], ts[key])
+    ts["info_lambda_min"][7] = ts["filter_info_lambda_min"][7] = np.nan  # NaN equals NaN
+    write_rrd(res, tmp_path / "recording.rrd", METADATA)
+    data = _read_rrd(tmp_path / "recording.rrd")
+    for which in ("min", "max"):
+        entity = data[f"/plots/info_lambda_{which}/estimate"]
+        lam = np.column_stack([ts[f"info_lambda_{which}"], ts[f"filter_info_lambda_{which}"]])
+        differ = ~((lam[:, 0] == lam[:, 1]) | np.isnan(lam).all(axis=1))  # NaN equals NaN
+        expected = steps & (np.arange(n) != 7) if which == "min" else steps
+        assert differ.tolist() == expected.tolist()
+        drawn = differ | (differ.any() & (np.arange(n) == 0))
+        rows = _assert_plot(entity, ts["t"], lam, np.column_stack([np.ones(n, bool), drawn]))
+        names = [f"λ_{which}(P⁻¹) consistent", f"λ_{which}(P⁻¹) filter"]
+        assert _names(entity) == names[: 1 + int(steps.any())]
+        assert (7 in rows.tolist()) == (which == "min")  # a NaN is drawn, as the table's
+
+
+def test_real_runs_draw_the_filter_of_og_only(tmp_path: Path) -> None:
+    """In real closed-loop runs CRE's filter is the consistent one (not drawn), OG's ignores
+    the process noise (drawn at every step but t0, where both are P0's)."""
+    try:
+        from sensectl.config import PathConfig, PlannerConfig, RunConfig, SimulationConfig
+        from sensectl.simulate import run
+    except ImportError as exc:  # the simulator is written in parallel
+        pytest.skip(f"sensectl.simulate not available: {exc}")
+    from sensectl.recording.rerun import filter_rows, write_rrd
+
+    config = RunConfig(
+        path=PathConfig(energy=3.0),
+        planner=PlannerConfig(
+            horizon_steps=40, quadrature_nodes=40, preplan_iterations=10, period=0.02
+        ),
+        simulation=SimulationConfig(dt=0.02, time_cap=10),
+    )
+    for planner in ("cre", "og"):
+        res = run(config, planner, 0)
+        ts = res.timeseries
+        write_rrd(res, tmp_path / f"{planner}.rrd", {"scenario": "quick"})
+        data = _read_rrd(tmp_path / f"{planner}.rrd")
+        for which in ("min", "max"):
+            lam = np.column_stack([ts[f"info_lambda_{which}"], ts[f"filter_info_lambda_{which}"]])
+            drawn = filter_rows(lam[:, 0], lam[:, 1])
+            assert drawn.all() if planner == "og" else not drawn.any()
+            entity = data[f"/plots/info_lambda_{which}/estimate"]
+            _assert_plot(entity, ts["t"], lam, np.column_stack([np.ones(len(drawn), bool), drawn]))
+            assert len(_names(entity)) == (2 if planner == "og" else 1)
+
+
+#: The largest ``recording.rrd`` [bytes] of a Table I-like run: 1100 steps of 0.01 s (Table I
+#: runs take ~1035-1090), the filter's own information drawn (as OG's), one plan row a step.
+#: Before the plots were grouped and decimated and the map's parts merged: ~0.85 MB.
+RRD_TABLE1_BYTES = 400_000
+
+
+def test_rrd_of_a_table1_run_stays_small(tmp_path: Path) -> None:
+    from sensectl.recording.rerun import write_rrd
+
+    res = synthetic_result(dt=0.01, planner="og")
+    write_rrd(res, tmp_path / "recording.rrd", METADATA)
+    size = (tmp_path / "recording.rrd").stat().st_size
+    assert size <= RRD_TABLE1_BYTES, f"recording.rrd is {size} bytes > {RRD_TABLE1_BYTES}"
+
+
+def test_simplify_keeps_the_ends_non_finite_rows_and_the_tolerance() -> None:
+    from sensectl.recording.rerun import PLOT_TOLERANCE, simplify
+
+    t = np.linspace(0.0, 10.0, 1001)
+    assert simplify(t, np.full(len(t), 15.0)).tolist() == [0, 1000]  # a constant: its ends
+    assert simplify(t, 2.0 * t).tolist() == [0, 1000]  # a straight line too
+    assert simplify(t[:2], np.zeros(2)).tolist() == [0, 1] and simplify(t[:0], t[:0]).size == 0
+    rng = np.random.default_rng(1)
+    values = np.column_stack([np.exp(-t), np.cumsum(rng.normal(size=len(t)))])
+    values[[500, 501, 800], 0] = [np.nan, np.inf, np.nan]
+    kept = simplify(t, values)
+    assert {0, 499, 500, 501, 502, 799, 800, 801, 1000} <= set(kept.tolist())
+    finite = np.isfinite(values).all(axis=1)
+    for j in range(2):  # between kept rows, straight lines within the tolerance of every row
+        ok = finite & np.isin(np.arange(len(t)), kept)
+        for a, b in zip(kept[:-1], kept[1:], strict=True):
+            if ok[a] and ok[b]:
+                line = np.interp(t[a:b + 1], t[[a, b]], values[[a, b], j])
+                span = np.ptp(values[finite, j])
+                assert np.all(np.abs(line - values[a:b + 1, j]) <= PLOT_TOLERANCE * span * 1.000001)
+    assert len(kept) < len(t)
 
 
 def _rerun_cli() -> Path:
@@ -439,7 +566,8 @@ Messages = dict[str, list[tuple[int, Any]]]
 
 
 def _read_mcap(path: Path) -> tuple[Any, Messages, dict[str, dict[str, str]]]:
-    """(summary, {topic: [(log_time, decoded message)]}, {metadata name: record})."""
+    """(summary, {topic: [(log_time, decoded message)]}, {metadata name: record}); every topic
+    decoded by ``mcap_protobuf``'s decoder (no other one is given)."""
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
 
@@ -448,22 +576,19 @@ def _read_mcap(path: Path) -> tuple[Any, Messages, dict[str, dict[str, str]]]:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+        for _schema, channel, message, decoded in reader.iter_decoded_messages(
+            log_time_order=True
+        ):
             assert message.publish_time == message.log_time
-            if channel.message_encoding == "json":
-                decoded: Any = json.loads(message.data)
-            else:
-                decoded = None
             messages.setdefault(channel.topic, []).append((message.log_time, decoded))
-        # Decode the protobuf topics through the library's decoder.
-        for topic in ("/truth/pose", "/estimate/pose", "/map", "/scene", "/tf"):
-            messages[topic] = [
-                (msg.log_time, dec)
-                for _s, _c, msg, dec in reader.iter_decoded_messages(
-                    topics=[topic], log_time_order=True
-                )
-            ]
     return summary, messages, metadata
+
+
+def _frames(t: np.ndarray, rate: float) -> np.ndarray:
+    """The steps of the MCAP frames at ``rate`` Hz: every 1/(rate dt)-th, and the last."""
+    n = len(t)
+    every = max(1, round(1.0 / (rate * float(np.median(np.diff(t)))))) if n > 1 else 1
+    return np.unique(np.append(np.arange(0, n, every), n - 1)) if n else np.zeros(0, dtype=int)
 
 
 def test_mcap_topics_counts_span_and_poses(run_dir: Path, result: RunResult) -> None:
@@ -479,21 +604,25 @@ def test_mcap_topics_counts_span_and_poses(run_dir: Path, result: RunResult) -> 
     assert topics == {
         "/truth/pose": ("protobuf", "foxglove.PoseInFrame"),
         "/estimate/pose": ("protobuf", "foxglove.PoseInFrame"),
-        "/metrics": ("json", "sensectl.Metrics"),
+        "/metrics": ("protobuf", "sensectl.Metrics"),
+        "/planner": ("protobuf", "sensectl.Planner"),
         "/map": ("protobuf", "foxglove.SceneUpdate"),
         "/scene": ("protobuf", "foxglove.SceneUpdate"),
         "/tf": ("protobuf", "foxglove.FrameTransforms"),
     }
-    every = round(1.0 / (SCENE_RATE * 0.02))
-    n_scene = len(np.unique(np.append(np.arange(0, n, every), n - 1)))
+    # One schema per message type (the two pose topics, /map and /scene share theirs).
+    assert len(summary.schemas) == len(set(topics.values()))
+    frames = _frames(ts["t"], SCENE_RATE)
+    assert len(frames) == len(np.unique(np.append(np.arange(0, n, 5), n - 1)))  # dt 0.02: 10 Hz
     counts = {t: len(m) for t, m in messages.items()}
     assert counts == {
-        "/truth/pose": n,
-        "/estimate/pose": n,
+        "/truth/pose": len(frames),
+        "/estimate/pose": len(frames),
         "/metrics": n,
+        "/planner": len(frames),
         "/map": 1,
-        "/scene": n_scene,
-        "/tf": n_scene,
+        "/scene": len(frames),
+        "/tf": len(frames),
     }
     # Written in log-time order: chunks cover disjoint time ranges (players stream front to back).
     chunks = sorted(summary.chunk_indexes, key=lambda c: c.message_start_time)
@@ -505,16 +634,17 @@ def test_mcap_topics_counts_span_and_poses(run_dir: Path, result: RunResult) -> 
 
     for topic, sx in (("/truth/pose", ""), ("/estimate/pose", "_hat")):
         log_times = np.array([t for t, _ in messages[topic]])
-        np.testing.assert_allclose(log_times, _ns(ts["t"]), atol=ATOL_NS, rtol=0)
+        np.testing.assert_allclose(log_times, _ns(ts["t"][frames]), atol=ATOL_NS, rtol=0)
         poses = [m for _, m in messages[topic]]
         assert all(p.frame_id == "world" for p in poses)
         stamps = np.array([p.timestamp.seconds * 10**9 + p.timestamp.nanos for p in poses])
         np.testing.assert_array_equal(stamps, log_times)
         xy = np.array([[p.pose.position.x, p.pose.position.y] for p in poses])
-        np.testing.assert_allclose(xy, np.column_stack([ts["x" + sx], ts["y" + sx]]), rtol=RTOL_F64)
+        # The table's values at the frames, bit for bit.
+        np.testing.assert_array_equal(xy, np.column_stack([ts["x" + sx], ts["y" + sx]])[frames])
         q = np.array([[p.pose.orientation.z, p.pose.orientation.w] for p in poses])
         yaw = 2 * np.arctan2(q[:, 0], q[:, 1])
-        dyaw = (yaw - ts["theta" + sx] + np.pi) % (2 * np.pi) - np.pi
+        dyaw = (yaw - ts["theta" + sx][frames] + np.pi) % (2 * np.pi) - np.pi
         np.testing.assert_allclose(dyaw, 0.0, atol=1e-12)
 
     assert metadata["sensectl"]["scenario"] == "synthetic"
@@ -525,26 +655,41 @@ def test_mcap_topics_counts_span_and_poses(run_dir: Path, result: RunResult) -> 
 
 
 def test_mcap_metrics_and_scene(run_dir: Path, result: RunResult) -> None:
+    from sensectl.recording.mcap import SCENE_RATE
+
     _, messages, _ = _read_mcap(run_dir / "recording.mcap")
     ts, plan = result.timeseries, result.plan
     metrics = [m for _, m in messages["/metrics"]]
-    assert [m["step"] for m in metrics] == list(range(len(ts["t"])))
+    assert [m.step for m in metrics] == list(range(len(ts["t"])))
     for key in (
         "t",
         "info_lambda_min",
         "info_lambda_max",
-        "filter_info_lambda_min",
+        "filter_info_lambda_min",  # here 1.1 x the consistent ones: written (OG-like)
         "filter_info_lambda_max",
         "energy",
     ):
-        np.testing.assert_array_equal([m[key] for m in metrics], ts[key])  # repr round-trips
-    np.testing.assert_allclose([m["err_x"] for m in metrics], ts["x_hat"] - ts["x"], rtol=RTOL_F64)
-    assert all(abs(m["err_theta"]) <= math.pi for m in metrics)
-    assert all(m["energy_budget"] == result.energy_budget for m in metrics)
-    # The latest plan row at or before the step: at t0, the last pre-planning row.
+        np.testing.assert_array_equal([getattr(m, key) for m in metrics], ts[key])  # float64
+    np.testing.assert_allclose([m.err_x for m in metrics], ts["x_hat"] - ts["x"], rtol=RTOL_F64)
+    assert all(abs(m.err_theta) <= math.pi for m in metrics)
+    # No per-update or constant value repeated at every step.
+    assert {f.name for f in metrics[0].DESCRIPTOR.fields}.isdisjoint(
+        {"pred_lambda_min", "pred_lambda_max", "cost", "energy_budget"}
+    )
+
+    # /planner: at each frame, the plan row drawn in /scene, its values bit for bit.
+    planner = messages["/planner"]
+    assert [t for t, _ in planner] == [t for t, _ in messages["/scene"]]
+    frame_t = ts["t"][_frames(ts["t"], SCENE_RATE)]
+    rows = np.searchsorted(plan["t"], frame_t + 1e-12, side="right") - 1
+    assert [m.row for _, m in planner] == rows.tolist()
+    for key in ("t", "pred_lambda_min", "pred_lambda_max", "cost"):
+        np.testing.assert_array_equal([getattr(m, key) for _, m in planner], plan[key][rows])
+    assert all(m.energy_budget == result.energy_budget for _, m in planner)
+    # The latest plan row at or before the frame: at t0, the last pre-planning row.
     n_pre = int(np.sum(plan["t"] == 0.0))
-    assert metrics[0]["cost"] == plan["cost"][n_pre - 1]
-    assert metrics[-1]["pred_lambda_min"] == plan["pred_lambda_min"][-1]
+    assert planner[0][1].row == n_pre - 1 and planner[0][1].cost == plan["cost"][n_pre - 1]
+    assert planner[-1][1].pred_lambda_min == plan["pred_lambda_min"][-1]
 
     ((_, static),) = messages["/map"]
     ids = {e.id for e in static.entities}
@@ -563,10 +708,9 @@ def test_mcap_metrics_and_scene(run_dir: Path, result: RunResult) -> None:
         rtol=RTOL_F64,
     )
     truth = next(e for e in static.entities if e.id == "trajectory/truth")
-    np.testing.assert_allclose(
-        [[p.x, p.y] for p in truth.lines[0].points],
-        np.column_stack([ts["x"], ts["y"]]),
-        rtol=RTOL_F64,
+    np.testing.assert_array_equal(  # every step, the table's values bit for bit
+        [[p.x, p.y, p.z] for p in truth.lines[0].points],
+        np.column_stack([ts["x"], ts["y"], np.zeros(len(ts["t"]))]),
     )
 
     n_ctrl = result.final_ctrl.shape[0]
@@ -589,10 +733,13 @@ def test_mcap_metrics_and_scene(run_dir: Path, result: RunResult) -> None:
                 rtol=RTOL_F64,
             )
         pts = np.array([[p.x, p.y] for p in entities["estimate/covariance"].lines[0].points])
+        # Drawn-only geometry is float32 (what Foxglove draws), z = 0 omitted on the wire.
+        np.testing.assert_array_equal(pts.astype(np.float32), pts)
+        assert all(p.z == 0.0 for p in entities["estimate/covariance"].lines[0].points)
         cov = np.array([[ts["P_xx"][i], ts["P_xy"][i]], [ts["P_xy"][i], ts["P_yy"][i]]])
         d = pts - [ts["x_hat"][i], ts["y_hat"][i]]
-        np.testing.assert_allclose(
-            np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d), 9.0, rtol=1e-9
+        np.testing.assert_allclose(  # |d| ~ 0.3 m, float32 error ~1e-6 m at |x| ~ 10 m
+            np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d), 9.0, rtol=1e-4
         )
         row = int(np.searchsorted(plan["t"], ts["t"][i] + 1e-12, side="right") - 1)
         ctrl = np.array(
@@ -602,9 +749,12 @@ def test_mcap_metrics_and_scene(run_dir: Path, result: RunResult) -> None:
         np.testing.assert_allclose(
             [[s.pose.position.x, s.pose.position.y] for s in spheres], ctrl, rtol=RTOL_F64
         )
+        polygon = [[p.x, p.y] for p in entities["plan/control_points"].lines[0].points]
+        np.testing.assert_array_equal(polygon, ctrl)  # control points: the table's, float64
         spline = np.array([[p.x, p.y] for p in entities["plan/spline"].lines[0].points])
+        np.testing.assert_array_equal(spline.astype(np.float32), spline)
         ref = BSpline(result.knots, ctrl, result.degree)(np.linspace(0, 1, len(spline)))
-        np.testing.assert_allclose(spline, ref, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(spline, ref, rtol=RTOL_F32, atol=ATOL_F32)
 
 
 # --- both, atomicity, edge cases -------------------------------------------------------------
@@ -662,7 +812,7 @@ def test_random_planner_and_sweep_metadata(tmp_path: Path) -> None:
     data = _read_rrd(tmp_path / "recording.rrd")
     assert "/plots/planner/cost" not in data
     assert "/plots/info_lambda_min/predicted" not in data
-    assert "/plots/info_lambda_min/consistent" in data
+    assert "/plots/info_lambda_min/estimate" in data
     (prop,) = data["/__properties/sensectl"]
     assert prop.column("actuation.scale").to_pylist() == [["0.3"]]
     blueprint = _read_rrd(tmp_path / "recording.rrd", blueprint=True)
@@ -676,12 +826,13 @@ def test_random_planner_and_sweep_metadata(tmp_path: Path) -> None:
     assert "planner cost" not in names
 
     _, messages, metadata = _read_mcap(tmp_path / "recording.mcap")
-    assert all(m["cost"] is None for _, m in messages["/metrics"])
+    assert all(math.isnan(m.cost) for _, m in messages["/planner"])  # the table's NaN
+    assert all(m.energy_budget == res.energy_budget for _, m in messages["/planner"])
     assert metadata["sensectl"]["actuation.scale"] == "0.3"
     assert metadata["sensectl"]["planner"] == "random"
 
 
-def test_non_finite_values_become_null(tmp_path: Path) -> None:
+def test_non_finite_values_stay_non_finite(tmp_path: Path) -> None:
     from sensectl.recording.mcap import write_mcap
 
     res = synthetic_result(n_steps=50)
@@ -690,8 +841,56 @@ def test_non_finite_values_become_null(tmp_path: Path) -> None:
     write_mcap(res, tmp_path / "recording.mcap", METADATA)
     _, messages, _ = _read_mcap(tmp_path / "recording.mcap")
     metrics = [m for _, m in messages["/metrics"]]
-    assert metrics[10]["info_lambda_min"] is None and metrics[11]["info_lambda_max"] is None
-    assert metrics[12]["info_lambda_min"] == res.timeseries["info_lambda_min"][12]
+    assert math.isnan(metrics[10].info_lambda_min) and metrics[11].info_lambda_max == math.inf
+    assert metrics[12].info_lambda_min == res.timeseries["info_lambda_min"][12]
+
+
+@pytest.mark.parametrize("planner", ["cre", "og"])
+def test_mcap_filter_fields_only_when_they_differ(tmp_path: Path, planner: str) -> None:
+    """``filter_info_lambda_*`` equal ``info_lambda_*`` bit for bit for every planner but OG
+    (whose filter ignores V): then ``/metrics`` and its schema leave them out."""
+    from sensectl.recording.mcap import write_mcap
+
+    res = synthetic_result(n_steps=60, planner=planner)
+    ts = res.timeseries
+    if planner != "og":
+        for key in ("info_lambda_min", "info_lambda_max"):
+            ts["filter_" + key] = ts[key].copy()
+    ts["info_lambda_min"][7] = ts["filter_info_lambda_min"][7] = np.nan  # NaN equals NaN
+    write_mcap(res, tmp_path / "recording.mcap", METADATA)
+    summary, messages, _ = _read_mcap(tmp_path / "recording.mcap")
+    (schema,) = [summary.schemas[c.schema_id] for c in summary.channels.values()
+                 if c.topic == "/metrics"]
+    metrics = [m for _, m in messages["/metrics"]]
+    fields = [f.name for f in metrics[0].DESCRIPTOR.fields]
+    filtered = {"filter_info_lambda_min", "filter_info_lambda_max"}
+    assert (b"filter_info_lambda" in schema.data) == (planner == "og")
+    if planner == "og":
+        assert filtered <= set(fields)
+        for key in filtered:
+            np.testing.assert_array_equal([getattr(m, key) for m in metrics], ts[key])
+    else:
+        assert filtered.isdisjoint(fields)
+    np.testing.assert_array_equal([m.info_lambda_max for m in metrics], ts["info_lambda_max"])
+
+
+#: The largest ``recording.mcap`` [bytes] of a Table I-like run: 1100 steps of 0.01 s (Table I
+#: runs take ~1035-1090), the filter's own eigenvalues written (as OG's), one plan row a step.
+MCAP_TABLE1_BYTES = 250_000
+
+
+def test_mcap_of_a_table1_run_stays_small() -> None:
+    """The poses, plan rows and 3D scene at the frame rate, per-update and constant values not
+    repeated at every step, drawn geometry in float32: a Table I run's file stays ~0.25 MB."""
+    import io
+
+    from sensectl.recording.mcap import write_mcap_to
+
+    res = synthetic_result(dt=0.01)
+    buffer = io.BytesIO()
+    write_mcap_to(buffer, res, METADATA)
+    size = len(buffer.getvalue())
+    assert size <= MCAP_TABLE1_BYTES, f"recording.mcap is {size} bytes > {MCAP_TABLE1_BYTES}"
 
 
 def test_write_is_cheap(tmp_path: Path, result: RunResult) -> None:
@@ -759,20 +958,21 @@ def test_real_run_round_trips(tmp_path: Path) -> None:
     ts = res.timeseries
 
     data = _read_rrd(tmp_path / "recording.rrd")
-    t_ns = _time_ns(data["/plots/info_lambda_min/consistent"])
-    np.testing.assert_allclose(t_ns, _ns(ts["t"]), atol=ATOL_NS, rtol=0)
-    lam = np.array(_column(data["/plots/info_lambda_min/consistent"], "Scalars:scalars"))[:, 0]
-    np.testing.assert_allclose(lam, ts["info_lambda_min"], rtol=RTOL_F64)
+    _assert_plot(data["/plots/info_lambda_min/estimate"], ts["t"], ts["info_lambda_min"])
     from sensectl.recording.rerun import map_frames
 
     frames = len(map_frames(ts["t"]))  # the map at MAP_RATE, a plan on every frame
-    assert len(_column(data["/map/plan/spline"], "LineStrips2D:strips")) == frames
+    assert len(_column(data["/map/plan"], "LineStrips2D:strips")) == frames
 
     summary, messages, metadata = _read_mcap(tmp_path / "recording.mcap")
     assert summary.statistics.message_start_time == int(_ns(ts["t"][0]))
     assert abs(summary.statistics.message_end_time - int(_ns(ts["t"][-1]))) <= ATOL_NS
+    from sensectl.recording.mcap import SCENE_RATE
+
     xy = np.array([[p.pose.position.x, p.pose.position.y] for _, p in messages["/truth/pose"]])
-    np.testing.assert_allclose(xy, np.column_stack([ts["x"], ts["y"]]), rtol=RTOL_F64)
+    frames = _frames(ts["t"], SCENE_RATE)
+    np.testing.assert_array_equal(xy, np.column_stack([ts["x"], ts["y"]])[frames])
+    np.testing.assert_array_equal([m.energy for _, m in messages["/metrics"]], ts["energy"])
     assert metadata["sensectl"]["planner"] == "cre"
     assert metadata["sensectl"]["scenario"] == "quick"
 
@@ -796,19 +996,24 @@ def test_degenerate_runs_still_record(tmp_path: Path, n_steps: int) -> None:
 
     data = _read_rrd(tmp_path / "recording.rrd")
     assert "/map/markers" in data
-    assert not any("sim_time" in b.column_names for b in data["/map/plan/spline"])
+    assert not any("sim_time" in b.column_names for b in data["/map/plan"])
     from sensectl.recording.rerun import map_frames
 
-    poses = [b for b in data["/map/truth/pose"] if "sim_time" in b.column_names]
+    poses = [b for b in data["/map/truth"] if "sim_time" in b.column_names]
     assert sum(b.num_rows for b in poses) == len(map_frames(ts["t"]))  # the first, the last
     _, messages, metadata = _read_mcap(tmp_path / "recording.mcap")
-    assert len(messages.get("/truth/pose", [])) == n_steps
+    from sensectl.recording.mcap import SCENE_RATE
+
+    assert len(messages.get("/truth/pose", [])) == len(_frames(ts["t"], SCENE_RATE))
     assert len(messages.get("/metrics", [])) == n_steps
     assert len(messages["/map"]) == 1
     assert metadata["sensectl"]["status"] == "diverged"
     if n_steps:
         last = messages["/metrics"][-1][1]
-        assert last["info_lambda_min"] is None and last["cost"] is None
+        assert math.isnan(last.info_lambda_min)
+        plan = messages["/planner"][-1][1]  # no plan row: none drawn
+        assert plan.row == -1 and math.isnan(plan.cost)
+        assert plan.energy_budget == res.energy_budget
 
 
 def test_package_import_loads_no_sdk() -> None:
@@ -847,5 +1052,8 @@ def test_encoded_recordings_equal_written_ones(
     _, messages_w, metadata_w = _read_mcap(run_dir / "recording.mcap")
     assert sorted(metadata["sensectl"]) == sorted(metadata_w["sensectl"])
     assert {k: len(v) for k, v in messages.items()} == {k: len(v) for k, v in messages_w.items()}
-    assert messages["/metrics"] == messages_w["/metrics"]  # decoded JSON rows, value for value
-    assert len(messages["/truth/pose"]) == len(result.timeseries["t"])
+    for topic in ("/metrics", "/planner"):  # every row, value for value
+        assert [(t, m.SerializeToString()) for t, m in messages[topic]] == [
+            (t, m.SerializeToString()) for t, m in messages_w[topic]
+        ]
+    assert len(messages["/metrics"]) == len(result.timeseries["t"])

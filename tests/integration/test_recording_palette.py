@@ -36,12 +36,18 @@ def test_recordings_draw_the_planner_in_its_palette_colour(tmp_path: Path, plann
     rgb = palette.planner_rgb(planner)
     write_rrd(result, tmp_path / "r.rrd", {"scenario": "colours"})
     data = _read_rrd(tmp_path / "r.rrd")
-    assert _static_colors(data["/map/plan/spline"], "LineStrips2D:colors") == [_rgba(rgb)]
-    assert _static_colors(data["/map/paths/final"], "LineStrips2D:colors") == [_rgba(rgb)]
+    # the plan's path and (translucent) control polygon; the preplanned and the final path
+    plan = _static_colors(data["/map/plan"], "LineStrips2D:colors")
+    assert plan == [_rgba(rgb), _rgba(rgb, 110)]
+    assert _static_colors(data["/map/plan"], "Points2D:colors") == [_rgba(rgb)]
+    paths = _static_colors(data["/map/paths"], "LineStrips2D:colors")
+    assert paths[1:] == [_rgba(rgb, 140), _rgba(rgb)]
     predicted = data.get("/plots/info_lambda_min/predicted")
     if predicted is not None:
         assert _static_colors(predicted, "SeriesLines:colors") == [_rgba(rgb)]
-    truth = _static_colors(data["/map/truth/trail"], "LineStrips2D:colors")
+    energy = _static_colors(data["/plots/energy/spent"], "SeriesLines:colors")
+    assert energy == [_rgba(rgb), _rgba(palette.RECORDING_GREY)]  # spent, the budget
+    truth = _static_colors(data["/map/truth"], "LineStrips2D:colors")
     assert truth == [_rgba(palette.RECORDING_TRUTH)] and truth != [_rgba(rgb)]
 
     write_mcap(result, tmp_path / "r.mcap", {"scenario": "colours"})

@@ -191,8 +191,9 @@ def assert_intact(out: Path) -> None:
     for path in out.glob("runs/*/*"):
         assert (path / results.RUN_SUMMARY).exists(), f"partial run left: {path}"
         results.read_run_summary(path / results.RUN_SUMMARY)
-        for table in (results.TIMESERIES, results.PLAN):
-            assert len(pd.read_parquet(path / table)) > 0
+        assert len(pd.read_parquet(path / results.TIMESERIES)) > 0
+        if (path / results.PLAN).exists():  # recorded runs only
+            assert len(pd.read_parquet(path / results.PLAN)) > 0
     json.loads((out / results.MANIFEST).read_text())
 
 

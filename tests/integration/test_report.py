@@ -104,7 +104,7 @@ def plan(planner: str) -> pd.DataFrame:
         ctrl_x = np.linspace(-10.0, -4.0, N_CTRL)
         ctrl_y = (0.0 if planner == "random" else 0.2 * k) * np.sin(np.linspace(0, np.pi, N_CTRL))
         row = dict.fromkeys(cols, 0.0)
-        row.update(t=tk, s=tk / 6.0)
+        row.update(t=tk)
         row.update({f"ctrl_x_{j + 1}": ctrl_x[j] for j in range(N_CTRL)})
         row.update({f"ctrl_y_{j + 1}": ctrl_y[j] for j in range(N_CTRL)})
         rows.append(row)

@@ -61,8 +61,7 @@ def test_reference_sweep_is_complete_and_sorted(reference: Path) -> None:
     assert summary.info_lambda_min.nunique() == len(summary)
     for planner, seed in zip(summary.planner, summary.seed, strict=True):
         run = results.run_dir(reference, planner, int(seed))
-        assert {p.name for p in run.iterdir()} == {"summary.json", "timeseries.parquet",
-                                                   "plan.parquet"}
+        assert {p.name for p in run.iterdir()} == {"summary.json", "timeseries.parquet"}
         assert len(pd.read_parquet(run / results.TIMESERIES)) > 10
 
 
@@ -280,7 +279,7 @@ def big_worker(task: Task) -> RunResult:
     summary: dict[str, Any] = {c: 0.0 for c in SUMMARY_COLUMNS}
     summary.update(planner=task.planner, seed=task.seed, status="ok", reason="")
     columns = {f"c{i}": np.full(ROWS, float(task.seed)) for i in range(30)}
-    result = RunResult(summary=summary, timeseries=columns, plan={"t": np.zeros(3)},
+    result = RunResult(summary=summary, timeseries=columns, plan={},  # as unrecorded
                        markers=np.zeros((2, 2)), knots=np.zeros(10), degree=3,
                        initial_ctrl=np.zeros((6, 2)), preplanned_ctrl=np.zeros((6, 2)),
                        final_ctrl=np.zeros((6, 2)), energy_budget=1.0)
@@ -331,8 +330,8 @@ def test_recordings_are_encoded_by_the_worker_and_written_by_the_parent(
     seen: list[type] = []
     real = engine.record_in_worker
 
-    def spy(worker: Any, metadata: dict[str, str], task: Task) -> Any:
-        outcome = real(worker, metadata, task)
+    def spy(worker: Any, metadata: dict[str, str], task: Task, seeds: Any = None) -> Any:
+        outcome = real(worker, metadata, task, seeds)
         seen.append(type(outcome))
         return outcome
 

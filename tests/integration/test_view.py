@@ -9,7 +9,6 @@ starts, receives the recording over gRPC and draws every planner in its colour.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -20,7 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from chromium import DevTools, needs_chromium
-from cli_helpers import QUICK, derived, invoke, reference_dir
+from cli_helpers import QUICK, derived, invoke
 
 from sensectl import palette, results
 from sensectl.recording.combined import VIEWS, combined_recording
@@ -39,9 +38,12 @@ MIN_PIXELS = 200
 
 @pytest.fixture(scope="module")
 def flat(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A copy of the shared quick sweep (2 seeds x cre, og, random; no recordings)."""
+    """A quick sweep, 2 seeds x cre, og, random: seed 0 recorded (its plan history kept),
+    seed 1 not."""
     out = tmp_path_factory.mktemp("view") / "flat"
-    shutil.copytree(reference_dir(tmp_path_factory), out)
+    done = invoke("sweep", QUICK, "--seeds", "2", "--jobs", "2", "--record", "first:1",
+                  "--quiet", "--out", out)
+    assert done.exit_code == 0, done.output
     return out
 
 
@@ -76,11 +78,15 @@ def test_the_side_by_side_recording_holds_every_planner_and_the_tables_values(
     assert [run.planner for run in combined.runs.runs] == ["cre", "og", "random"]
     chunks = _chunks(combined.path)
     paths = {_entity(c) for c in chunks}
+    planned = {_entity(c) for c in _chunks(combined_recording(flat, 0).path)}
     for planner in ("cre", "og", "random"):
-        for entity in ("map/{p}/truth/trail", "map/{p}/estimate/covariance", "map/{p}/plan/spline",
+        for entity in ("map/{p}/truth/trail", "map/{p}/estimate/covariance",
                        "plots/info_lambda_min/{p}", "plots/position_error/{p}",
                        "plots/energy/{p}"):
             assert entity.format(p=planner) in paths, (entity, sorted(paths))
+        # the planned path: from the plan history, which only recorded runs (seed 0) keep
+        assert f"map/{planner}/plan/spline" in planned
+        assert f"map/{planner}/plan/spline" not in paths
     # the plotted lambda_min is the table's, bit for bit, at every step
     ts = pd.read_parquet(results.run_dir(flat, "og", 1) / results.TIMESERIES)
     plotted = _scalars(chunks, "plots/info_lambda_min/og")
@@ -102,6 +108,8 @@ def _scalars(chunks: list[Any], entity: str) -> np.ndarray:
 
 
 def test_the_recording_is_cached_and_drawn_again_when_a_run_changes(flat: Path) -> None:
+    for cached in (flat / VIEWS).glob("seed-0.*"):  # drawn by an earlier test
+        cached.unlink()
     first = combined_recording(flat, 0)
     again = combined_recording(flat, 0)
     assert first.built and not again.built and again.path == first.path

@@ -97,8 +97,16 @@ def test_damaged_runs_are_found_and_named(tmp_path: Path) -> None:
     assert "not a run summary" in str(results.run_problem(not_a_row))
 
     missing = make_run(tmp_path, "og", 3)
-    (missing / results.PLAN).unlink()
-    assert results.run_problem(missing) == f"{missing / results.PLAN} is missing"
+    (missing / results.TIMESERIES).unlink()
+    assert results.run_problem(missing) == f"{missing / results.TIMESERIES} is missing"
+
+    unrecorded = make_run(tmp_path, "og", 4)  # no plan history: a run --record left out
+    (unrecorded / results.PLAN).unlink()
+    assert results.run_problem(unrecorded) is None
+    recorded = make_run(tmp_path, "og", 5)  # a plan history that is there must read back
+    plan = recorded / results.PLAN
+    plan.write_bytes(plan.read_bytes()[: plan.stat().st_size // 2])
+    assert str(results.run_problem(recorded)).startswith(f"{plan} is damaged (")
 
 
 # --- summary.parquet --------------------------------------------------------------------------

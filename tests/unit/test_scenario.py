@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import copy
 import dataclasses
+import importlib
 import json
 import pickle
 import tomllib
@@ -558,14 +559,25 @@ def test_every_field_has_a_description() -> None:
     assert missing == []
 
 
-def test_layering_scenario_imports_only_config_from_sensectl() -> None:
-    import sensectl.scenario as module
+#: What each scenario module imports from sensectl (as its docstring says): config, and the
+#: scenario modules below it; nothing else.
+SCENARIO_IMPORTS = {
+    "sensectl.scenario_errors": set(),
+    "sensectl.scenario_sections": {"sensectl.config", "sensectl.scenario_errors"},
+    "sensectl.scenario_grid": {"sensectl.scenario_errors", "sensectl.scenario_sections"},
+    "sensectl.scenario": {"sensectl.config", "sensectl.scenario_errors",
+                          "sensectl.scenario_sections", "sensectl.scenario_grid"},
+}
 
+
+@pytest.mark.parametrize("name", sorted(SCENARIO_IMPORTS))
+def test_layering_scenario_imports_only_config_from_sensectl(name: str) -> None:
+    module = importlib.import_module(name)
     tree = ast.parse(Path(module.__file__).read_text())
     imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     imported |= {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
                  for alias in node.names}
-    assert {m for m in imported if m and m.startswith("sensectl")} == {"sensectl.config"}
+    assert {m for m in imported if m and m.startswith("sensectl")} == SCENARIO_IMPORTS[name]
 
 
 def test_table1_dict_helper_is_independent() -> None:
