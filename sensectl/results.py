@@ -205,6 +205,9 @@ def atomic_write_columns(path: Path, columns: Mapping[str, np.ndarray]) -> None:
     mantissa does not) and every column is compressed with zstd (:data:`PARQUET_ZSTD_LEVEL`):
     a Fig. 2 run's two tables are 25 % smaller than with snappy and plain encoding (0.34 MB
     instead of 0.44 MB; measured), about 6 bytes per float64, the floor for simulated values.
+    The footer holds neither column statistics (nothing filters these tables by value) nor the
+    Arrow schema (plain numeric and boolean columns read back with the same types from the
+    Parquet schema alone): 2.5 % of a time series' file.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -214,7 +217,8 @@ def atomic_write_columns(path: Path, columns: Mapping[str, np.ndarray]) -> None:
     with atomic_output(path) as tmp:
         pq.write_table(table, tmp, use_dictionary=False, compression="zstd",
                        compression_level=PARQUET_ZSTD_LEVEL,
-                       use_byte_stream_split=floats or False)
+                       use_byte_stream_split=floats or False, write_statistics=False,
+                       store_schema=False)
 
 
 def read_run_summary(path: Path) -> dict[str, Any]:
