@@ -307,7 +307,8 @@ def _cli_sweep_seconds(
 def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
     """Fig. 2's sweep (40 seeds x 3 planners, 2 workers) and the 1 -> 2 worker speed-up.
 
-    ``fig2_sweep_s`` is the CLI end to end (minimum of two). The speed-up compares in-process
+    The ``fig2_sweep_*`` figures are the CLI end to end, each the minimum of two (so that
+    they compare with each other on a machine whose speed drifts). The speed-up compares in-process
     sweeps after an untimed one has started the fork server (which would otherwise be charged
     to whichever sweep runs first), alternating 1 and 2 workers three times, minima kept, so
     that a change of the machine's speed between them biases neither side.
@@ -319,10 +320,10 @@ def sweep_figures(quick: bool, n_seeds: int | None) -> Figures:
     figures: Figures = {}
     if not quick:
         figures["fig2_sweep_s"] = min(_cli_sweep_seconds(40, 2) for _ in range(2))
-        figures["fig2_sweep_recorded_s"] = _cli_sweep_seconds(40, 2, record=True)
-        figures["fig2_sweep_no_optimum_recorded_s"] = _cli_sweep_seconds(
-            40, 2, record=True, optimum=False
-        )
+        figures["fig2_sweep_recorded_s"] = min(
+            _cli_sweep_seconds(40, 2, record=True) for _ in range(2))
+        figures["fig2_sweep_no_optimum_recorded_s"] = min(
+            _cli_sweep_seconds(40, 2, record=True, optimum=False) for _ in range(2))
     seeds = n_seeds or (4 if quick else 20)
     _sweep_seconds(1, 2)  # starts the fork server (untimed)
     one = two = float("inf")

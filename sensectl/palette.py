@@ -10,8 +10,8 @@ in :data:`SPARE_COLORS`. Any other name gets a deterministic colour from
 written by a newer sensectl still draws.
 
 The roles (truth, estimate, markers, ...) avoid the planners' hues: neutrals, plus Okabe-Ito's
-yellow in the recordings. The figures are drawn on white (``FIGURE_*``), the recordings on the
-viewers' dark background (``RECORDING_*``, RGB 0-255).
+gold in the recordings. The figures are drawn on white (``FIGURE_*``), the recordings on the
+viewers' dark or light background (``RECORDING_*``, RGB 0-255).
 """
 
 from __future__ import annotations
@@ -73,15 +73,19 @@ FIGURE_MEDIAN = "#000000"
 #: Legend entries of what each planner draws in its own colour.
 FIGURE_ANY_PLANNER = "#444444"
 
-# --- roles in the recordings (dark background of the Rerun viewer and Foxglove), RGB 0-255 -----
+# --- roles in the recordings, RGB 0-255 ---------------------------------------------------------
+# Legible on both themes of the viewers: Rerun's native viewer and Foxglove open dark, Rerun's
+# web viewer follows the browser's setting (light in a headless Chromium). Mid greys and a dark
+# gold keep a contrast of at least 2:1 on white and 3:1 on the dark background.
 #: The true pose and trail; the consistent covariance's curves (it models the true noise).
-RECORDING_TRUTH: RGB = (235, 235, 235)
-#: The estimated pose and trail, the 3-sigma ellipse, the filter's own curves (Okabe-Ito yellow).
-RECORDING_ESTIMATE: RGB = (240, 228, 66)
+RECORDING_TRUTH: RGB = (150, 150, 150)
+#: The estimated pose and trail, the 3-sigma ellipse, the filter's own curves (Okabe-Ito's
+#: yellow darkened to gold: the pure yellow vanishes on white).
+RECORDING_ESTIMATE: RGB = (214, 178, 0)
 #: The markers.
-RECORDING_MARKER: RGB = (190, 190, 190)
+RECORDING_MARKER: RGB = (120, 120, 120)
 #: The initial guess, the energy budget.
-RECORDING_GREY: RGB = (130, 130, 130)
+RECORDING_GREY: RGB = (100, 100, 100)
 #: The error components x, y, theta (their own plot, where no planner colour appears).
 RECORDING_ERRORS: tuple[RGB, RGB, RGB] = ((227, 119, 194), (23, 190, 207), (188, 189, 34))
 

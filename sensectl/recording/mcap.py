@@ -42,7 +42,8 @@ values) are the tables' float64 bit for bit. Drawn-only geometry (ellipse vertic
 splines) is rounded to float32 (:func:`drawn`), the precision Foxglove's renderer keeps.
 
 Colours (:mod:`sensectl.palette`): the planner's own colour for its paths, planned spline and
-control points; neutral and yellow roles for truth, estimate and markers (a dark background).
+control points; neutral and gold roles for truth, estimate and markers (legible on a dark and a
+light background).
 
 A metadata record named ``sensectl`` holds scenario, planner, seed, status, version (and any
 other key the caller passes, e.g. a sweep point's parameters).

@@ -69,7 +69,8 @@ its values, hence few rows:
 
 Colours come from :mod:`sensectl.palette`: the planner's own colour (the same as in the
 report's figures) for the plan, the reference paths, the planner's prediction and cost and the
-energy spent; neutral and yellow roles for truth, estimate and markers (a dark background).
+energy spent; neutral and gold roles for truth, estimate and markers (legible on a dark and a
+light background).
 
 Reading back (tests): ``rerun.chunk.RrdReader(path)`` -- ``rerun.dataframe`` and
 ``rr.recording.load_recording`` no longer exist in 0.41 -- and ``rerun rrd verify``.
@@ -78,6 +79,7 @@ Reading back (tests): ``rerun.chunk.RrdReader(path)`` -- ``rerun.dataframe`` and
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import platform
 import shutil
@@ -523,6 +525,12 @@ def simplify(
     out, in each series. A constant series keeps its first and last row; a noisy one nearly
     every row.
 
+    A segment between kept rows splits at its row farthest from the chord (the first on a tie;
+    for a segment whose ends share a time, from its first row's values), the distance being the
+    largest over the series in units of their ranges; a segment with a NaN distance (a NaN
+    time) is not split. The recursion runs compiled (:func:`_rdp_kernel`: numba, cached on
+    disk, loaded on the first call).
+
     Parameters
     ----------
     t : ndarray, shape (rows,)
@@ -535,8 +543,10 @@ def simplify(
     ndarray, shape (kept,)
         Increasing row indices.
     """
-    t = np.asarray(t, dtype=np.float64)
+    t = np.ascontiguousarray(t, dtype=np.float64)
     v = _columns(values)
+    if t.shape != v.shape[:1]:
+        raise ValueError(f"simplify: {t.shape[0]} times for {v.shape[0]} rows")
     finite = np.asarray(np.isfinite(v).all(axis=1), dtype=bool)
     keep: NDArray[np.bool_] = ~finite
     keep[1:] |= ~finite[1:] | ~finite[:-1]
@@ -545,28 +555,87 @@ def simplify(
         keep[[0, -1]] = True
     if keep.all() or not finite.any():
         return np.flatnonzero(keep).astype(np.int64)
+    if v.shape[1] == 0:
+        raise ValueError("simplify: no series")
     span = np.ptp(v[finite], axis=0)
-    u = v / np.where(span > 0, span, 1.0)  # each series in units of its range
-    rows = np.arange(len(t))
-    # One vectorised pass per level of the recursion: every segment between consecutive kept
-    # rows (both finite: a non-finite row's neighbours are kept) is split at its row farthest
-    # from the chord, if that is farther than the tolerance.
-    while True:
-        marks = np.flatnonzero(keep)
-        seg = np.clip(np.searchsorted(marks, rows, side="right") - 1, 0, len(marks) - 2)
-        a, b = marks[seg], marks[np.minimum(seg + 1, len(marks) - 1)]
+    u = np.ascontiguousarray(v / np.where(span > 0, span, 1.0))  # in units of each range
+    _rdp_kernel()(t, u, keep, float(tolerance))
+    return np.flatnonzero(keep).astype(np.int64)
+
+
+#: The one signature :func:`_rdp_kernel` compiles (eagerly: no other is ever compiled).
+_RDP_SIGNATURE = "void(float64[::1], float64[:, ::1], boolean[::1], float64)"
+
+
+@functools.cache
+def _rdp_kernel() -> Callable[[FloatArray, FloatArray, NDArray[np.bool_], float], None]:
+    """:func:`_rdp_split` compiled, on first use (``import numba`` stays off this module's
+    import, as the SDKs stay off ``sensectl.recording``'s).
+
+    ``cache=True`` (on disk, ``NUMBA_CACHE_DIR``: ~0.5 s to compile once, a few ms to load in
+    each process); ``error_model="numpy"``; and, unlike the core's kernels
+    (``sensectl.core._jit``), ``fastmath=False``: no fused multiply-adds, so that every distance
+    rounds as numpy's ``u[a] + w * (u[b] - u[a])`` does and the kept rows never depend on the
+    compiler.
+    """
+    import numba as nb
+
+    jit = nb.njit(_RDP_SIGNATURE, cache=True, error_model="numpy", fastmath=False)
+    return cast(Callable[[FloatArray, FloatArray, NDArray[np.bool_], float], None], jit(_rdp_split))
+
+
+def _rdp_split(t: FloatArray, u: FloatArray, keep: NDArray[np.bool_], tolerance: float) -> None:
+    """Ramer-Douglas-Peucker in place (:func:`simplify`, compiled by :func:`_rdp_kernel`).
+
+    Splits every segment between consecutive rows of ``keep`` (both finite: a non-finite row's
+    neighbours are kept) at its row farthest from the chord, if farther than ``tolerance``,
+    and the two halves the same way (an explicit stack), setting ``keep`` at each split.
+
+    Parameters
+    ----------
+    t : ndarray, shape (rows,)
+    u : ndarray, shape (rows, k)
+        The series, in units of their ranges.
+    keep : ndarray of bool, shape (rows,)
+        The rows kept so far, with the first and the last.
+    """
+    n, k = u.shape
+    stack = np.empty((n, 2), dtype=np.int64)  # open segments, disjoint: fewer than n
+    top = 0
+    a = 0
+    for b in range(1, n):
+        if keep[b]:
+            if b - a > 1:
+                stack[top, 0], stack[top, 1] = a, b
+                top += 1
+            a = b
+    while top > 0:
+        top -= 1
+        a, b = stack[top, 0], stack[top, 1]
         dt = t[b] - t[a]
-        w = np.divide(t - t[a], dt, out=np.zeros_like(t), where=dt > 0)
-        with np.errstate(invalid="ignore"):
-            line = u[a] + w[:, None] * (u[b] - u[a])
-            deviation = np.where(keep, -1.0, np.abs(u - line).max(axis=1))
-        new_segment = np.append(True, seg[1:] != seg[:-1])
-        farthest = np.maximum.reduceat(deviation, np.flatnonzero(new_segment))
-        hit = (deviation == farthest[np.cumsum(new_segment) - 1]) & (deviation > tolerance)
-        if not hit.any():
-            return np.flatnonzero(keep).astype(np.int64)
-        first = np.unique(seg[hit], return_index=True)[1]  # one row per segment
-        keep[rows[hit][first]] = True
+        farthest, at, nan = -1.0, -1, False
+        for i in range(a + 1, b):
+            w = (t[i] - t[a]) / dt if dt > 0 else 0.0
+            deviation = -1.0
+            for j in range(k):
+                d = abs(u[i, j] - (u[a, j] + w * (u[b, j] - u[a, j])))
+                if d != d:  # a NaN distance: the segment is not split
+                    nan = True
+                    break
+                deviation = max(deviation, d)
+            if nan:
+                break
+            if deviation > farthest:  # strictly: the first row of the largest distance
+                farthest, at = deviation, i
+        if nan or not farthest > tolerance:
+            continue
+        keep[at] = True
+        if at - a > 1:
+            stack[top, 0], stack[top, 1] = a, at
+            top += 1
+        if b - at > 1:
+            stack[top, 0], stack[top, 1] = at, b
+            top += 1
 
 
 def _columns(values: FloatArray) -> FloatArray:

@@ -528,6 +528,66 @@ def test_simplify_keeps_the_ends_non_finite_rows_and_the_tolerance() -> None:
     assert len(kept) < len(t)
 
 
+def _rdp_reference(t: np.ndarray, values: np.ndarray, tolerance: float) -> list[int]:
+    """simplify() of ``values`` (rows, k) written plainly: the kept ends and non-finite rows,
+    then a recursive split of each segment between them at its first farthest row (none where
+    a distance is NaN)."""
+    n = len(t)
+    finite = np.isfinite(values).all(axis=1)
+    keep = {0, n - 1} | {j for i in np.flatnonzero(~finite) for j in (i - 1, i, i + 1)}
+    keep &= set(range(n))
+    if len(keep) == n or not finite.any():
+        return sorted(keep)
+    span = np.ptp(values[finite], axis=0)
+    u = values / np.where(span > 0, span, 1.0)
+
+    def split(a: int, b: int) -> None:
+        if b - a < 2:
+            return
+        dt = t[b] - t[a]
+        w = (t[a + 1:b] - t[a]) / dt if dt > 0 else np.zeros(b - a - 1)
+        distance = np.abs(u[a + 1:b] - (u[a] + w[:, None] * (u[b] - u[a]))).max(axis=1)
+        at = a + 1 + int(np.argmax(distance))  # the first largest, or the first NaN
+        if distance[at - a - 1] > tolerance:
+            keep.add(at)
+            split(a, at)
+            split(at, b)
+
+    marks = sorted(keep)
+    for a, b in zip(marks[:-1], marks[1:], strict=True):
+        split(a, b)
+    return sorted(keep)
+
+
+def test_simplify_equals_a_recursive_reference() -> None:
+    """Random walks, lattice walks and small integers (ties), repeated times, NaN/inf runs, NaN
+    times."""
+    from sensectl.recording.rerun import simplify
+
+    rng = np.random.default_rng(7)
+    for case in range(400):
+        n, k = int(rng.integers(0, 200)), int(rng.integers(1, 4))
+        t = np.cumsum(rng.exponential(size=n))
+        if case % 4 == 1:
+            t = np.sort(rng.integers(0, max(1, n // 3), size=n)).astype(float)
+        steps = [rng.normal(size=(n, k)), rng.integers(-1, 2, size=(n, k)), np.zeros((n, k))]
+        values = np.cumsum(steps[case % 3], axis=0).astype(float)
+        if case % 5 == 2:
+            values = rng.integers(0, 3, size=(n, k)).astype(float)
+        if n and case % 3 == 0:
+            start = int(rng.integers(0, n))
+            values[start:start + int(rng.integers(1, 4)), int(rng.integers(0, k))] = np.nan
+        if n and case % 7 == 0:
+            values[int(rng.integers(0, n)), 0] = np.inf
+        if n and case % 11 == 4:  # a NaN time: NaN distances, the segment left unsplit
+            t[int(rng.integers(0, n))] = np.nan
+        tolerance = float(rng.choice([1e-3, 0.0, 0.02, 0.3]))
+        series = values[:, 0] if k == 1 and case % 2 else values
+        kept = simplify(t, series, tolerance)
+        assert kept.dtype == np.int64
+        assert kept.tolist() == _rdp_reference(t, values, tolerance), f"case {case}"
+
+
 def _rerun_cli() -> Path:
     exe = Path(sys.executable).parent / "rerun"
     if exe.is_file():
