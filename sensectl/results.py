@@ -203,8 +203,9 @@ def atomic_write_columns(path: Path, columns: Mapping[str, np.ndarray]) -> None:
     the files ~15 % smaller. Float columns are stored with the ``BYTE_STREAM_SPLIT`` encoding
     (the bytes of each value in separate streams: sign and exponent compress, the noisy low
     mantissa does not) and every column is compressed with zstd (:data:`PARQUET_ZSTD_LEVEL`):
-    a Fig. 2 run's two tables are 25 % smaller than with snappy and plain encoding (0.34 MB
-    instead of 0.44 MB; measured), about 6 bytes per float64, the floor for simulated values.
+    a Fig. 2 run's time series and plan history are 25 % smaller than with snappy and plain
+    encoding (0.34 MB instead of 0.44 MB; measured), about 6 bytes per float64, the floor for
+    simulated values.
     The footer holds neither column statistics (nothing filters these tables by value) nor the
     Arrow schema (plain numeric and boolean columns read back with the same types from the
     Parquet schema alone): 2.5 % of a time series' file.
