@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import os
 import platform
@@ -118,11 +119,9 @@ def kernel_figures(quick: bool) -> Figures:
             T=problem.T, M=problem.M, speed=problem.speed, energy_budget=problem.energy_budget,
             cfg=cfg,
         )
-        o_spline, o_spec = other.packed.spline, other.packed.information
         per_model[f"cre_cost_grad_ms_{name}"] = 1e3 * per_call(
-            lambda o_spline=o_spline, o_spec=o_spec: kernels.cre_cost_grad(
-                ctrl, o_spline, 0.0, info, zero, o_spec
-            ),
+            functools.partial(kernels.cre_cost_grad, ctrl, other.packed.spline, 0.0, info, zero,
+                              other.packed.information),
             10, batches,
         )
     model = information.PathModel(problem.markers, problem.R_inv, problem.W, problem.speed)
