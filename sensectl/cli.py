@@ -47,9 +47,11 @@ DEBUG_VARIABLE = "SENSECTL_DEBUG"
 _DEBUG_FLAG = "--debug"
 
 
-#: What the command line framework raises itself (exits, usage errors): passed through.
+#: What the command line framework raises itself (exits, usage errors), and a closed output pipe
+#: (`sensectl ... | head`: the framework then exits 1 without a word, as it does when the pipe
+#: closes while it prints help): passed through.
 _FRAMEWORK_EXCEPTIONS: tuple[type[BaseException], ...] = (
-    typer.Exit, typer.Abort, KeyboardInterrupt,
+    typer.Exit, typer.Abort, KeyboardInterrupt, BrokenPipeError,
     *[c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException"],
 )
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -344,3 +346,16 @@ def test_a_bad_record_key_in_the_scenario_names_the_field(tmp_path: Path) -> Non
     out = tmp_path / "out"
     lines = assert_bad_input(invoke("run", scenario, "--out", out), "simulation.record: must be")
     assert len(lines) == 1 and not out.exists()
+
+
+@pytest.mark.parametrize("args", [("schema",), ("--help",)], ids=["command", "help"])
+def test_a_closed_output_pipe_ends_quietly(args: tuple[str, ...]) -> None:
+    """``sensectl schema | head -1``: the reader leaves early; no error line, no traceback,
+    exit 1 (the framework's rule for a closed pipe), whether the command or the help printed."""
+    proc = subprocess.Popen([sys.executable, "-m", "sensectl.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # before the command writes: every write fails with EPIPE
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 1
+    assert stderr == "", stderr
