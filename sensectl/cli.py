@@ -84,6 +84,26 @@ class _FaultReporting(TyperGroup):
             _fail(_unexpected(exc), code=1, exc=exc)
 
 
+def _not_recorded(run: Path) -> str:
+    """The line for a run folder without ``recording.rrd``: what to view instead (its seed side
+    by side, from the tables) and how to record it."""
+    from sensectl import results
+
+    run = run.resolve()
+    root = next((p for p in run.parents if (p / results.MANIFEST).is_file()), None)
+    seed = run.name.removeprefix("seed-")
+    runs = None if root is None else root / results.RUNS
+    # (planner, seed) or (point, planner, seed) below runs/
+    below = run.relative_to(runs).parts if runs is not None and run.is_relative_to(runs) else ()
+    if root is None or not seed.isdigit() or len(below) not in (2, 3):
+        return f"{run}: no recording.rrd (the run was not recorded, or is not finished)"
+    point = f" --point {below[0]}" if len(below) == 3 else ""
+    return (f"{run}: no recording.rrd: this run was not recorded (--record chose other seeds); "
+            f"`sensectl view {root} --seed {seed}{point}` draws every planner of its seed from "
+            f"their tables, and the sweep's command again with a --record that includes seed "
+            f"{seed} records it (the same numbers)")
+
+
 def _restore_variable(name: str, value: str | None) -> None:
     if value is None:
         os.environ.pop(name, None)
@@ -567,9 +587,7 @@ def view(
             _fail(f"{option}: {folder} is one run's folder; give the results folder (the one "
                   "holding runs/) to see every planner of a seed side by side")
         if not (folder / "recording.rrd").is_file():
-            _fail(f"{folder}: no recording.rrd (was it run with --no-record?); "
-                  f"`sensectl view {folder.parents[1] if len(folder.parents) > 1 else folder} "
-                  "--seed K` draws the planners of a seed from their tables")
+            _fail(_not_recorded(folder))
     from sensectl.recording.rerun import DamagedRecordingError, RecordingError
 
     try:

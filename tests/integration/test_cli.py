@@ -250,7 +250,9 @@ def test_view_rejects_missing_folders_and_recordings(
 ) -> None:
     assert_bad_input(invoke("view", tmp_path / "nope"), "no such run folder")
     out, _ = two_runs
-    assert_bad_input(invoke("view", results.run_dir(out, "og", 1)), "--no-record")
+    # an unrecorded run: the line names the results folder and the seed to view instead
+    line = assert_bad_input(invoke("view", results.run_dir(out, "og", 1)), "not recorded")[0]
+    assert f"`sensectl view {out.resolve()} --seed 1`" in line, line
 
 
 # --- report -------------------------------------------------------------------------------------
