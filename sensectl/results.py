@@ -4,8 +4,9 @@ Layout (``docs/method.md``, "Results contract"; README, "Results folder")::
 
     DIR/manifest.json
     DIR/summary.parquet
-    DIR/runs[/<point>]/<planner>/seed-<k>/{summary.json, timeseries.parquet, plan.parquet,
-                                          [optimum.parquet,] recording.mcap, recording.rrd}
+    DIR/runs[/<point>]/<planner>/seed-<k>/{summary.json, timeseries.parquet, [optimum.parquet,]
+                                          and for a recorded run: plan.parquet, recording.mcap,
+                                          recording.rrd}
 
 Damage done outside sensectl (a truncated table, a summary that is not JSON) is found by
 :func:`run_problem`; a ``summary.parquet`` that misses runs (its writer was killed while
@@ -329,7 +330,19 @@ class Results:
         return pd.read_parquet(self.run_path(planner, seed, point) / TIMESERIES)
 
     def plan(self, planner: str, seed: int, point: str | None = None) -> pd.DataFrame:
-        return pd.read_parquet(self.run_path(planner, seed, point) / PLAN)
+        """The run's plan history; only recorded runs keep one.
+
+        Raises
+        ------
+        FileNotFoundError
+            Saying so, when the run was not recorded (``--record``).
+        """
+        path = self.run_path(planner, seed, point) / PLAN
+        if not path.exists() and (path.parent / RUN_SUMMARY).exists():
+            raise FileNotFoundError(
+                f"{path}: {planner} seed {seed} was not recorded, so it kept no plan history "
+                "(run the sweep again with a --record that includes the seed: same numbers)")
+        return pd.read_parquet(path)
 
 
 def load(root: str | Path) -> Results:

@@ -103,6 +103,11 @@ def test_damaged_runs_are_found_and_named(tmp_path: Path) -> None:
     unrecorded = make_run(tmp_path, "og", 4)  # no plan history: a run --record left out
     (unrecorded / results.PLAN).unlink()
     assert results.run_problem(unrecorded) is None
+    loaded = results.Results(root=tmp_path, manifest={}, summary=pd.DataFrame())
+    make_run(tmp_path, "og", 6)
+    assert len(loaded.plan("og", 6)) == 5  # a recorded run's plan history
+    with pytest.raises(FileNotFoundError, match="og seed 4 was not recorded"):
+        loaded.plan("og", 4)
     recorded = make_run(tmp_path, "og", 5)  # a plan history that is there must read back
     plan = recorded / results.PLAN
     plan.write_bytes(plan.read_bytes()[: plan.stat().st_size // 2])
