@@ -248,7 +248,7 @@ def _assert_plot(
     every row left out. ``drawn`` (rows, k): where each series is drawn (default: everywhere).
 
     Returns the drawn rows (steps, increasing)."""
-    from sensectl.recording.rerun import PLOT_TOLERANCE
+    from sensectl.recording.simplify import PLOT_TOLERANCE
 
     table = np.asarray(table, dtype=np.float64).reshape(len(t), -1)
     mask = np.ones(table.shape, dtype=bool) if drawn is None else drawn
@@ -506,7 +506,7 @@ def test_rrd_of_a_table1_run_stays_small(tmp_path: Path) -> None:
 
 
 def test_simplify_keeps_the_ends_non_finite_rows_and_the_tolerance() -> None:
-    from sensectl.recording.rerun import PLOT_TOLERANCE, simplify
+    from sensectl.recording.simplify import PLOT_TOLERANCE, simplify
 
     t = np.linspace(0.0, 10.0, 1001)
     assert simplify(t, np.full(len(t), 15.0)).tolist() == [0, 1000]  # a constant: its ends
@@ -562,7 +562,7 @@ def _rdp_reference(t: np.ndarray, values: np.ndarray, tolerance: float) -> list[
 def test_simplify_equals_a_recursive_reference() -> None:
     """Random walks, lattice walks and small integers (ties), repeated times, NaN/inf runs, NaN
     times."""
-    from sensectl.recording.rerun import simplify
+    from sensectl.recording.simplify import simplify
 
     rng = np.random.default_rng(7)
     for case in range(400):
