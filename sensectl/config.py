@@ -67,7 +67,7 @@ class SensingConfig:
     markers: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, -1.0))
     models: tuple[str, ...] = ("squared_range", "squared_range")
     measurement_noise: tuple[float, ...] = (0.9, 0.9)
-    keep_out: float = 0.5  # [m] the pre-planner keeps paths this far from range/bearing markers
+    keep_out: float = 0.5  # [m] pre-planner and law keep paths this far from range/bearing markers
     actuation_noise: tuple[float, float] = (0.9, 0.9)
 
 

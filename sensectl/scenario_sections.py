@@ -141,7 +141,8 @@ class MarkersSection(BaseModel):
                     "at (0, +-d). Handy to sweep.")
     keep_out: NonNegativeReal = Field(
         default=_DEFAULTS.sensing.keep_out,
-        description="Radius [m] (>= 0) the pre-planning NLP keeps the path away from every "
+        description="Radius [m] (>= 0) the pre-planning NLP (a constraint) and the online "
+                    "law (a barrier in the regularity task) keep the path away from every "
                     "marker whose measurement is singular there (range, bearing, relative "
                     "bearing; not the squared range): their information grows without bound "
                     "at the marker. 0 turns it off.")

@@ -261,7 +261,7 @@ def _singularity(problem: PlanningProblem, state: LoopState) -> str:
     s = np.linspace(state.s, 1.0, DIAGNOSIS_SAMPLES)
     points = bspline.evaluate(state.ctrl, problem.knots, problem.degree, s)
     markers = problem.markers
-    singular = np.array([sensors.singular_at_marker(c) for c in problem.information.models])
+    singular = sensors.singular_mask(problem.information.models)
     if singular.any():
         gaps = np.hypot(points[:, None, 0] - markers[None, singular, 0],
                         points[:, None, 1] - markers[None, singular, 1])

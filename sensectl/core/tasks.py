@@ -1,9 +1,10 @@
 """The tasks of the law (Sec. IV) and their prioritised composition: the readable reference.
 
-Tasks 1-3 are state coherency (eq. 13), flatness regularity (eqs. 15-16) and the energy budget
-(eq. 6 with dt/ds), each with its Jacobian with respect to the control points; their compiled
-twins are in :mod:`sensectl.core.kernels.quadrature`. The composition below is the reference of
-:mod:`sensectl.core.kernels.composition`.
+Tasks 1-3 are state coherency (eq. 13), flatness regularity (eqs. 15-16, plus the keep-out
+barrier around markers whose measurement is singular there, :func:`keep_out`) and the energy
+budget (eq. 6 with dt/ds), each with its Jacobian with respect to the control points; their
+compiled twins are in :mod:`sensectl.core.kernels.quadrature`. The composition below is the
+reference of :mod:`sensectl.core.kernels.composition`.
 
 Prioritised task composition in the null space of higher-priority tasks (Sec. IV, [25]).
 
@@ -175,6 +176,55 @@ def regularity(
     U, dU = regularity_density(delta, delta_min, delta_max)
     ddelta = np.einsum("pqi,pi->pq", gdt, gd) / delta[:, None]
     return float(w @ U), (w * dU) @ ddelta
+
+
+#: [m] Distance floor of the keep-out barrier (B finite, slope zero below), as the kernel's.
+KEEP_OUT_FLOOR = 1e-6
+
+
+def keep_out_density(distance: FloatArray, radius: float) -> tuple[FloatArray, FloatArray]:
+    """The keep-out barrier of one node and marker and its derivative in the distance d.
+
+    B(d) = (1/d - 1/r)^2 for d < r, and 0 above (B and dB/dd = -2 (1/d - 1/r) / d^2 vanish at
+    d = r: C1 there), unbounded as d -> 0. d is floored at :data:`KEEP_OUT_FLOOR`, with zero
+    slope below, as the regularity potential's clip.
+    """
+    d = np.maximum(distance, KEEP_OUT_FLOOR)
+    a = 1.0 / d - 1.0 / radius
+    inside = distance < radius
+    B = np.where(inside, a * a, 0.0)
+    dB = np.where(inside & (distance > KEEP_OUT_FLOOR), -2.0 * a / d**2, 0.0)
+    return B, dB
+
+
+def keep_out(
+    ctrl: FloatArray,
+    knots: FloatArray,
+    degree: int,
+    s_t: float,
+    avoid: FloatArray,
+    radius: float,
+    nodes_per_span: int,
+) -> tuple[float, FloatArray]:
+    """The keep-out barrier B(x_c, s_t) = int_{s_t}^1 sum_m B(|gamma(s) - m|) ds and its gradient.
+
+    Added to the regularity potential (task 2): the remaining path kept ``radius`` away from the
+    markers ``avoid`` (k, 2), those whose measurement is singular at the marker. Same quadrature
+    as the energy and U. Exactly 0 with a zero gradient when ``avoid`` is empty, ``radius`` is
+    not positive or every node is at least ``radius`` from every marker.
+    """
+    avoid = np.asarray(avoid, dtype=float).reshape(-1, 2)
+    s, w = quadrature(knots, s_t, nodes_per_span)
+    if len(s) == 0 or avoid.shape[0] == 0 or not radius > 0.0:
+        return 0.0, np.zeros(2 * ctrl.shape[0])
+    (g,), (gt,) = information.path_samples(ctrl, knots, degree, s, 0)
+    diff = g[:, None, :] - avoid[None, :, :]  # (n_pts, k, 2)
+    distance = np.hypot(diff[..., 0], diff[..., 1])  # (n_pts, k)
+    B, dB = keep_out_density(distance, radius)
+    # d d / d gamma = (gamma - m) / d; d gamma / d p = gt (n_pts, P, 2)
+    unit = diff / np.maximum(distance, KEEP_OUT_FLOOR)[..., None]
+    dgamma = np.einsum("p,pk,pki->pi", w, dB, unit)  # (n_pts, 2)
+    return float(w @ B.sum(axis=1)), np.einsum("pqi,pi->q", gt, dgamma)
 
 
 def coherency(

@@ -20,7 +20,7 @@ class LawStep:
 
     ctrl: FloatArray  # (N, 2) after the update
     coherency_error: FloatArray  # (3,) q_gamma(s_t) - q_hat before the update (angle wrapped)
-    regularity: float  # U before the update
+    regularity: float  # task 2's o_2 before the update: U, plus the keep-out barrier B if any
     energy_error: float  # o_3 before the update
     objective: Objective | None  # task 4's measure at the control points before the update
     kept: tuple[bool, ...]  # which constraint tasks entered the stack
@@ -48,10 +48,11 @@ def law_step(
     """Advance the control points by one planner period under the prioritised law.
 
     Task 4's measure comes from ``planner.objective``; everything else is one compiled call,
-    :func:`sensectl.core.kernels.law`: tasks 1-3 (coherency, regularity while U > 0, energy)
-    composed by strict priority, plus the ascent of log J in their null space, capped at
+    :func:`sensectl.core.kernels.law`: tasks 1-3 (coherency, regularity while U > 0 -- with the
+    keep-out barrier around range/bearing markers added to U --, energy) composed by strict
+    priority, plus the ascent of log J in their null space, capped at
     ``step_cap`` times the fraction of the energy budget left. Equal up to rounding to composing
-    ``tasks.coherency``/``regularity``/``energy`` with ``tasks.prioritized_velocity``
+    ``tasks.coherency``/``regularity``/``keep_out``/``energy`` with ``tasks.prioritized_velocity``
     (``tests/unit/test_kernels.py`` checks it).
     """
     objective = planner.objective(problem, ctrl, s_t, info)

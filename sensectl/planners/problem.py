@@ -34,7 +34,7 @@ class PlanningProblem:
     nodes_per_span: int
     cfg: PlannerConfig
     packed: PackedSpecs
-    keep_out: float = 0.0  # [m] pre-planning keeps paths this far from range/bearing markers
+    keep_out: float = 0.0  # [m] pre-planning and the law keep paths this far from range/bearing
 
     @property
     def knots(self) -> FloatArray:
@@ -118,7 +118,8 @@ class PlanningProblem:
         """The problem from its matrices (any symmetric positive-definite R, V and M).
 
         markers (m, 2); R (m, m); models (m,) their sensor models (codes; None: squared
-        ranges); keep_out [m] the pre-planner's radius around range/bearing markers; V (2, 2);
+        ranges); keep_out [m] the radius around range/bearing markers that the pre-planner's
+        constraint and the law's keep-out barrier (``LawSettings.avoid``) keep; V (2, 2);
         T (2, 2) the wheel matrix; M (2, 2) the energy weight; the clamped uniform knots of
         ``n_ctrl`` control points of ``degree``.
         """
@@ -142,6 +143,9 @@ class PlanningProblem:
             gl_x=gl_x,
             gl_w=gl_w,
             energy_budget=float(energy_budget),
+            keep_out=float(keep_out),
+            avoid=(sensors.singular_markers(information.markers, information.models)
+                   if keep_out > 0.0 else np.zeros((0, 2))),
             **{name: float(getattr(cfg, name)) for name in _LAW_PLANNER_FIELDS},
         )
         return PlanningProblem(

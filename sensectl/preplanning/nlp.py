@@ -16,7 +16,9 @@ CRE's ||P^-1(t_f)||_mu, OG's ||P0^-1 + G_o||_mu), subject to what the task law k
 * **keep-out** of the markers whose measurement is singular there (ranges and bearings, not
   the paper's squared ranges): |gamma(s_i) - m|^2 / r_k^2 - 1 >= 0 at the same samples, r_k
   = ``[markers] keep_out``. Their information grows without bound at the marker, and without
-  this the optimum runs the path through one.
+  this the optimum runs the path through one. Online the law keeps the same radius with a
+  barrier in its regularity task (``tasks.keep_out``); both take the markers from
+  ``sensors.singular_markers``.
 
 The gradients are exact (the compiled kernels'); the solver is scipy's SLSQP (measured against
 trust-constr on Table I: SLSQP reaches a higher J with ~150 evaluations in ~30 ms,
@@ -101,8 +103,8 @@ class PreplanningNLP:
         self._D0 = basis[0]
         self._D1 = basis[1]
         info = self.problem.information
-        singular = [a for a, code in enumerate(info.models) if sensors.singular_at_marker(code)]
-        self._avoid = info.markers[singular] if self.keep_out > 0.0 else np.zeros((0, 2))
+        self._avoid = (sensors.singular_markers(info.markers, info.models)
+                       if self.keep_out > 0.0 else np.zeros((0, 2)))
 
     @property
     def dp_dz(self) -> FloatArray:

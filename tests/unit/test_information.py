@@ -130,6 +130,46 @@ def test_regularity_density_shape() -> None:
     assert abs(U[2]) < 1e-8  # vanishing with vanishing slope at delta_max
 
 
+#: A path along y = -1.3 under the marker (0, -1) (0.3 m from it, inside the 0.5 m keep-out
+#: radius) and far from the marker (0, 3); |gamma'| ~ 5 > delta_max, so only the barrier acts.
+KEEP_OUT_CTRL = np.array([[-2.0, -1.3], [-1.0, -1.25], [0.0, -1.35], [1.0, -1.2], [2.0, -1.3],
+                          [3.0, -1.3]])
+KEEP_OUT_MARKERS = np.array([[0.0, -1.0], [0.0, 3.0]])
+KEEP_OUT_RADIUS = 0.5
+
+
+@pytest.mark.parametrize("s_t", S_T[:2])
+def test_keep_out_barrier_and_gradient(setup, s_t: float) -> None:  # type: ignore[no-untyped-def]
+    knots = setup["knots"]
+    args = (KEEP_OUT_MARKERS, KEEP_OUT_RADIUS, 8)
+    B, grad = tasks.keep_out(KEEP_OUT_CTRL, knots, 3, s_t, *args)
+    assert B > 0
+    fd = central_difference(lambda c: tasks.keep_out(c, knots, 3, s_t, *args)[0], KEEP_OUT_CTRL)
+    assert_gradient(grad, fd)
+    # the path's part near the marker is pushed away from it (down, y < -1)
+    assert grad[KEEP_OUT_CTRL.shape[0] + 2] > 0.0
+
+
+def test_keep_out_barrier_is_exactly_zero_without_a_marker_in_reach(setup) -> None:  # type: ignore[no-untyped-def]
+    knots = setup["knots"]
+    for avoid, radius, ctrl in [
+        (np.zeros((0, 2)), KEEP_OUT_RADIUS, KEEP_OUT_CTRL),  # no singular marker
+        (KEEP_OUT_MARKERS, 0.0, KEEP_OUT_CTRL),  # keep_out = 0
+        (KEEP_OUT_MARKERS, KEEP_OUT_RADIUS, KEEP_OUT_CTRL + [0.0, -0.25]),  # every node >= r
+    ]:
+        B, grad = tasks.keep_out(ctrl, knots, 3, 0.1, avoid, radius, 8)
+        assert B == 0.0 and not grad.any()
+
+
+def test_keep_out_density_shape() -> None:
+    d = np.array([0.0, 1e-7, 0.1, 0.3, 0.4999999, 0.5, 0.7])
+    B, dB = tasks.keep_out_density(d, 0.5)
+    assert B[0] == B[1] > 1e11 and dB[0] == dB[1] == 0.0  # floored, finite, flat
+    assert np.all(np.diff(B) <= 0) and np.all(dB <= 0)
+    assert B[-1] == B[-2] == 0.0 and dB[-1] == dB[-2] == 0.0
+    assert B[-3] < 1e-12 and abs(dB[-3]) < 1e-5  # vanishing with its slope at d = r (C1)
+
+
 @pytest.mark.parametrize("s_t", S_T)
 def test_coherency_jacobian_matches_central_differences(setup, s_t: float) -> None:  # type: ignore[no-untyped-def]
     knots, ctrl = setup["knots"], setup["ctrl"]

@@ -87,7 +87,8 @@ def og(
 
 
 def model_of(problem: PlanningProblem) -> information.PathModel:
-    return information.PathModel(problem.markers, problem.R_inv, problem.W, problem.speed)
+    return information.PathModel(problem.markers, problem.R_inv, problem.W, problem.speed,
+                                 tuple(int(c) for c in problem.information.models))
 
 
 def assert_rel(actual: Any, expected: Any, rtol: float = RTOL_REF) -> None:
@@ -420,6 +421,10 @@ def reference_law_step(
         ctrl, problem.knots, problem.degree, s_t, cfg.delta_min, cfg.delta_max,
         problem.nodes_per_span,
     )
+    # the keep-out barrier joins the regularity potential (zero without singular markers)
+    B, dB = tasks.keep_out(ctrl, problem.knots, problem.degree, s_t, problem.law.avoid,
+                           problem.law.keep_out, problem.nodes_per_span)
+    U, J2 = U + B, J2 + dB
     E, J3 = tasks.energy(
         ctrl, problem.knots, problem.degree, s_t, problem.T_inv, problem.M, problem.nodes_per_span
     )
@@ -430,6 +435,12 @@ def reference_law_step(
         stack.append((J2[None, :], np.array([-rate])))
     stack.append((J3[None, :], np.array([-cfg.gain_energy * o3])))
     u, N, kept = tasks.prioritized_velocity(stack, None, 2 * problem.n_ctrl)
+    if B > 0.0 and kept[1]:
+        # while the barrier acts, what task 2 adds to u is capped at c in norm
+        u_wo, _, _ = tasks.prioritized_velocity([stack[0], stack[2]], None, 2 * problem.n_ctrl)
+        norm = float(np.linalg.norm(u - u_wo))
+        if norm > cfg.regularity_speed_cap:
+            u = u_wo + (u - u_wo) * (cfg.regularity_speed_cap / norm)
     if U <= 0.0:
         kept.insert(1, False)
     objective = reference_objective(problem, planner, ctrl, s_t, info)
@@ -488,6 +499,84 @@ def test_law_step_equals_reference_composition(
         assert_rel(got.objective.matrix, ref.objective.matrix, ATOL_LAW)
     assert got.ctrl.shape == ctrl.shape and got.ctrl.flags["C_CONTIGUOUS"]
     assert all(isinstance(k, bool) for k in got.kept)
+
+
+# --------------------------------------------------------------------------------------------
+# the keep-out barrier (task 2, markers whose measurement is singular there)
+# --------------------------------------------------------------------------------------------
+
+
+def bearing_problem(cap: float | None = None) -> PlanningProblem:
+    """The default problem with both markers (0, +-1) measured by bearings (keep_out 0.5 m)."""
+    config = RunConfig()
+    config = replace(config, sensing=replace(config.sensing, models=("bearing", "bearing")))
+    if cap is not None:
+        config = replace(config, planner=replace(config.planner, regularity_speed_cap=cap))
+    return PlanningProblem.from_config(config)
+
+
+def near_marker_path(seed: int) -> Array:
+    """A ~5 m path along y = -1.3, 0.3 m under the marker (0, -1): |gamma'| ~ 5 > delta_max,
+    so U = 0 and only the keep-out barrier is active."""
+    base = np.column_stack([np.linspace(-2.0, 3.0, 6), np.full(6, -1.3)])
+    return np.asarray(base + np.random.default_rng(seed).normal(0.0, 0.03, base.shape))
+
+
+def test_only_singular_markers_are_kept_out(problem: PlanningProblem) -> None:
+    assert problem.law.avoid.shape == (0, 2)  # squared ranges: the barrier is off
+    np.testing.assert_array_equal(bearing_problem().law.avoid, bearing_problem().markers)
+    assert bearing_problem().law.keep_out == RunConfig().sensing.keep_out
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("s_t", S_T[:2])
+def test_keep_out_matches_reference(seed: int, s_t: float) -> None:
+    prob = bearing_problem()
+    ctrl = near_marker_path(seed)
+    args = (prob.law.avoid, prob.law.keep_out, prob.nodes_per_span)
+    B, dB = kernels.keep_out(ctrl, prob.knots, prob.degree, s_t, *args)
+    ref_B, ref_dB = tasks.keep_out(ctrl, prob.knots, prob.degree, s_t, *args)
+    assert ref_B > 0.0, "the barrier must be active for this test to mean something"
+    assert B == pytest.approx(ref_B, rel=RTOL_REF)
+    assert_rel(dB, ref_dB)
+    fd = central_difference(
+        lambda c: kernels.keep_out(c, prob.knots, prob.degree, s_t, *args)[0], ctrl
+    )
+    assert_rel(dB, fd, RTOL_FD)
+
+
+def test_keep_out_is_exactly_zero_out_of_reach(problem: PlanningProblem) -> None:
+    prob = bearing_problem()
+    args = (prob.law.keep_out, prob.nodes_per_span)
+    for avoid, ctrl in [
+        (problem.law.avoid, near_marker_path(0)),  # squared ranges: no singular marker
+        (prob.law.avoid, table1_path(prob, 0)),  # every node farther than keep_out
+    ]:
+        B, dB = kernels.keep_out(ctrl, prob.knots, prob.degree, 0.0, avoid, *args)
+        assert B == 0.0 and not dB.any()
+        ref_B, ref_dB = tasks.keep_out(ctrl, prob.knots, prob.degree, 0.0, avoid, *args)
+        assert ref_B == 0.0 and not ref_dB.any()
+
+
+@pytest.mark.parametrize("cap", [5.0, 1e-3])
+@pytest.mark.parametrize("planner", ["cre", "og", "random"])
+def test_law_step_with_the_barrier_equals_reference(planner: str, cap: float) -> None:
+    """The barrier in task 2 (U = 0 here, so task 2 is the barrier alone), with the cap on what
+    task 2 adds to u inactive (c = 5 m/s) and active (c = 1e-3 m/s)."""
+    prob = bearing_problem(cap)
+    ctrl = near_marker_path(5)
+    s_t = 0.05
+    q_hat = tasks.coherency(ctrl, prob.knots, prob.degree, s_t)[0] + np.array([0.02, 0.01, 0.01])
+    info = information_matrix(5)
+    got = law_step(prob, make_planner(planner), ctrl, s_t, q_hat, info, 1.0)
+    ref = reference_law_step(prob, planner, ctrl, s_t, q_hat, info, 1.0)
+    assert ref.regularity > 0.0 and ref.kept[1], "the barrier must be in the stack"
+    assert got.kept == ref.kept
+    np.testing.assert_allclose(got.ctrl, ref.ctrl, rtol=0.0, atol=ATOL_LAW)
+    assert got.regularity == pytest.approx(ref.regularity, rel=ATOL_LAW, abs=ATOL_LAW)
+    # the barrier pushes the path's middle down, away from the marker (0, -1)
+    if planner == "random" and cap == 5.0:
+        assert got.ctrl[2, 1] < ctrl[2, 1]
 
 
 def test_the_regularity_rate_saturates(problem: PlanningProblem) -> None:

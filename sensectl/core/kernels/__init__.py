@@ -17,7 +17,8 @@ module             what                                        reference
 :mod:`.riccati`    CRE: eq. (7) in s, RK4, discrete adjoint    ``information.cre_information``
 :mod:`.gramian`    OG: eqs. (3)-(4) in s, RK4, adjoint         ``information.observability_gramian``
 :mod:`.quadrature` tasks 1-3: coherency, regularity, energy    ``tasks.coherency``,
-                                                               ``regularity``, ``energy``
+                   (+ keep-out barrier)                        ``regularity``, ``keep_out``,
+                                                               ``energy``
 :mod:`.composition` strict-priority composition                ``tasks.prioritized_velocity``
 :mod:`.law`        one whole update of the task law            ``planners.law_step`` composed of
                                                                the references
@@ -44,7 +45,13 @@ from __future__ import annotations
 from sensectl.core.kernels.composition import prioritized_velocity
 from sensectl.core.kernels.gramian import og_cost_grad
 from sensectl.core.kernels.law import law
-from sensectl.core.kernels.quadrature import coherency, energy, gauss_legendre, regularity
+from sensectl.core.kernels.quadrature import (
+    coherency,
+    energy,
+    gauss_legendre,
+    keep_out,
+    regularity,
+)
 from sensectl.core.kernels.riccati import cre_cost_grad
 from sensectl.core.kernels.specs import InformationSpec, LawSettings, SplineSpec
 
@@ -56,6 +63,7 @@ __all__ = [
     "cre_cost_grad",
     "energy",
     "gauss_legendre",
+    "keep_out",
     "law",
     "og_cost_grad",
     "prioritized_velocity",

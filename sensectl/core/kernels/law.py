@@ -1,7 +1,8 @@
 """One update of the prioritised task law (Sec. IV), compiled: what ``planners.law_step`` runs.
 
-Reference: the composition of ``tasks.coherency``, ``tasks.regularity``, ``tasks.energy`` and
-``tasks.prioritized_velocity`` (``tests/unit/test_kernels.py`` compares update by update).
+Reference: the composition of ``tasks.coherency``, ``tasks.regularity`` (+ ``tasks.keep_out``),
+``tasks.energy`` and ``tasks.prioritized_velocity`` (``tests/unit/test_kernels.py`` compares
+update by update).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from numpy.typing import NDArray
 from sensectl.core._jit import jit
 from sensectl.core.angles import wrap
 from sensectl.core.kernels.composition import DROP_TOL, RCOND, prioritized
-from sensectl.core.kernels.quadrature import coherency_jacobian, quadrature_terms
+from sensectl.core.kernels.quadrature import coherency_jacobian, keep_out_terms, quadrature_terms
 from sensectl.core.kernels.specs import LawSettings, LawSettingsArg, SplineArg, SplineSpec
 
 FloatArray = NDArray[np.float64]
@@ -35,8 +36,9 @@ def law(
     """Advance the control points by one planner period under the prioritised law.
 
     Tasks, highest first, each with xdot_i = -K_i o_i: coherency o_1 = q_gamma - q_hat (heading
-    wrapped, eqs. 13-14), regularity U while U > 0 (eqs. 15-18; the rate saturated,
-    xdot_2 = -min(K_2 U, c |grad U|) with c = ``regularity_speed_cap``), energy
+    wrapped, eqs. 13-14), regularity U while U > 0 (eqs. 15-18, plus the keep-out barrier B
+    around the markers ``settings.avoid`` when there are any, o_2 = U + B; the rate saturated,
+    xdot_2 = -min(K_2 o_2, c |grad o_2|) with c = ``regularity_speed_cap``), energy
     o_3 = E(x_c, s_t, 1) - energy_left (Sec. IV-C); then, if ``use_information``, the ascent
     period K_4 N_3 grad J / J of log J in their null space (Sec. IV-D), capped in norm at
     ``step_cap`` times the fraction of the budget left (near the end of the path a fixed-size
@@ -50,7 +52,8 @@ def law(
 
     Returns
     -------
-    new_ctrl : (N, 2); o1 : (3,); U; o3; kept flags of (coherency, regularity, energy).
+    new_ctrl : (N, 2); o1 : (3,); U (o_2: with the keep-out barrier, if any); o3; kept flags
+    of (coherency, regularity, energy).
     """
     spline = SplineSpec(*spline)
     settings = LawSettings(*settings)
@@ -79,6 +82,13 @@ def law(
     E, dE, U, dU = quadrature_terms(
         ctrl, knots, degree, s_t, T_inv, M, delta_min, delta_max, gl_x, gl_w, True, True
     )
+    B = 0.0
+    if settings.avoid.shape[0] > 0:
+        # the keep-out barrier joins the regularity potential (same task, same saturation);
+        # skipped without singular markers, so that U and dU stay bit for bit the paper's
+        B = keep_out_terms(ctrl, knots, degree, s_t, settings.avoid, settings.keep_out, gl_x,
+                           gl_w, dU)
+        U += B
     o3 = E - energy_left
     active = U > 0.0
     n_rows = 5 if active else 4
@@ -108,6 +118,8 @@ def law(
     xdot[r] = -gain_energy * o3
     rows[rows.shape[0] - 1] = r + 1
     u, N, kept = prioritized(J_all, xdot, rows, RCOND, DROP_TOL)
+    if B > 0.0 and kept[1]:
+        u = _cap_task_2(J_all, xdot, u, settings.regularity_speed_cap)
     # step = period u (+ the capped ascent period K_4 N_3 grad J / J)
     step = np.empty(n)
     for b in range(n):
@@ -135,3 +147,41 @@ def law(
         new_ctrl[j, 1] = ctrl[j, 1] + step[n_ctrl + j]
     k_reg = kept[1] if active else False
     return new_ctrl, o1, U, o3, kept[0], k_reg, kept[kept.shape[0] - 1]
+
+
+@jit
+def _cap_task_2(J_all: FloatArray, xdot: FloatArray, u: FloatArray, cap: float) -> FloatArray:
+    """u with what task 2 (row 3 of the five) adds to it capped at ``cap`` [m/s] in norm.
+
+    Applied while the keep-out barrier is active. Its gradient comes mostly from the nodes
+    next to s_t, which the coherency task pins: J_2 N_1 is then small beside J_2 u_1, and
+    (J_2 N_1)^+ (xdot_2 - J_2 u_1) can move the control points by metres however the rate is
+    saturated. The change that task 2 makes, u - u', u' the composition without it, is scaled
+    down to ``cap`` (the rate's saturation c): the task alone moves the points at most c.
+    """
+    n = J_all.shape[1]
+    J_wo = np.empty((4, n))
+    xdot_wo = np.empty(4)
+    for a in range(3):
+        for b in range(n):
+            J_wo[a, b] = J_all[a, b]
+        xdot_wo[a] = xdot[a]
+    for b in range(n):
+        J_wo[3, b] = J_all[4, b]
+    xdot_wo[3] = xdot[4]
+    rows_wo = np.empty(3, dtype=np.int64)
+    rows_wo[0] = 0
+    rows_wo[1] = 3
+    rows_wo[2] = 4
+    u_wo, _, _ = prioritized(J_wo, xdot_wo, rows_wo, RCOND, DROP_TOL)
+    norm2 = 0.0
+    for b in range(n):
+        norm2 += (u[b] - u_wo[b]) * (u[b] - u_wo[b])
+    norm = math.sqrt(norm2)
+    if not norm > cap:
+        return u
+    shrink = cap / norm
+    out = np.empty(n)
+    for b in range(n):
+        out[b] = u_wo[b] + (u[b] - u_wo[b]) * shrink
+    return out

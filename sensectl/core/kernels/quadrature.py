@@ -1,9 +1,9 @@
 """Tasks 1-3 of the law, compiled: state coherency, flatness regularity and energy.
 
-Reference: ``tasks.coherency`` (eq. 13), ``tasks.regularity`` (eqs. 15-16) and
-``tasks.energy`` (eq. 6 with dt/ds); the tests compare. The two integrals over [s_t, 1] use
-composite Gauss-Legendre, one rule per knot span cut at s_t, exactly the nodes of
-``tasks.quadrature``.
+Reference: ``tasks.coherency`` (eq. 13), ``tasks.regularity`` (eqs. 15-16), ``tasks.keep_out``
+(the keep-out barrier added to the regularity potential) and ``tasks.energy`` (eq. 6 with
+dt/ds); the tests compare. The integrals over [s_t, 1] use composite Gauss-Legendre, one rule
+per knot span cut at s_t, exactly the nodes of ``tasks.quadrature``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from sensectl.core._jit import jit, jit_inline
 from sensectl.core.bspline import basis_derivatives, find_span
-from sensectl.core.kernels.spline import horner, span_taylor
+from sensectl.core.kernels.spline import horner, project, sample_basis, span_taylor
 
 FloatArray = NDArray[np.float64]
 
@@ -142,6 +142,104 @@ def _quadrature_p(
                         dU[n_ctrl + base + j] += du * b1[j] * dy
         lo = hi
     return E, U
+
+
+#: [m] The keep-out barrier's distance floor: closer than this (where the measurement ends the
+#: run anyway, ``simulate``) B is finite and its slope zero, as U's at its clip.
+KEEP_OUT_FLOOR = 1e-6
+
+
+@jit
+def keep_out_terms(
+    ctrl: FloatArray, knots: FloatArray, degree: int, s_t: float, avoid: FloatArray,
+    radius: float, gl_x: FloatArray, gl_w: FloatArray, dB: FloatArray,
+) -> float:
+    """The keep-out barrier B(x_c, s_t) over [s_t, 1]; adds its gradient into ``dB`` (2N,).
+
+    Per node s_i of the energy / regularity quadrature (weights w_i, :func:`quadrature_nodes`)
+    and per marker m of ``avoid`` (k, 2), with d = |gamma(s_i) - m| and r = ``radius``:
+    w_i (1/d - 1/r)^2 for d < r, else 0 (C1 at d = r, unbounded as d -> 0; d floored at
+    :data:`KEEP_OUT_FLOOR`, with zero slope below). The gradient goes through the basis
+    (:func:`.spline.sample_basis`, :func:`.spline.project`). Nothing is evaluated, and ``dB``
+    is left alone, when ``avoid`` is empty or ``radius`` is not positive.
+    """
+    if avoid.shape[0] == 0 or not radius > 0.0:
+        return 0.0
+    s, w = quadrature_nodes(knots, s_t, gl_x, gl_w)
+    n_pts = s.shape[0]
+    span = np.empty(n_pts, dtype=np.int64)
+    basis = np.empty((n_pts, 2, degree + 1))
+    sample_basis(knots, degree, s, span, basis)
+    bar = np.zeros((n_pts, 4))  # dB/d(x, y, x', y') per node; the barrier has no x', y' part
+    inv_r = 1.0 / radius
+    total = 0.0
+    for i in range(n_pts):
+        base = span[i] - degree
+        gx = 0.0
+        gy = 0.0
+        for j in range(degree + 1):
+            gx += basis[i, 0, j] * ctrl[base + j, 0]
+            gy += basis[i, 0, j] * ctrl[base + j, 1]
+        for m in range(avoid.shape[0]):
+            ex = gx - avoid[m, 0]
+            ey = gy - avoid[m, 1]
+            d = math.sqrt(ex * ex + ey * ey)
+            if d >= radius:
+                continue
+            a = 1.0 / max(d, KEEP_OUT_FLOOR) - inv_r
+            total += w[i] * a * a
+            if d > KEEP_OUT_FLOOR:
+                # dB/dd = -2 a / d^2 and dd/dgamma = (gamma - m) / d
+                g = w[i] * (-2.0 * a / (d * d * d))
+                bar[i, 0] += g * ex
+                bar[i, 1] += g * ey
+    grad = project(span, basis, bar, ctrl.shape[0])
+    for b in range(grad.shape[0]):
+        dB[b] += grad[b]
+    return total
+
+
+@jit
+def quadrature_nodes(
+    knots: FloatArray, s_t: float, gl_x: FloatArray, gl_w: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The nodes (n,) and weights (n,) of the composite rule over [s_t, 1] (``tasks.quadrature``:
+    one Gauss-Legendre rule (gl_x, gl_w) per piece between the breaks {s_t} U knots in (s_t, 1])."""
+    inner = knots[(knots > s_t) & (knots <= 1.0)]
+    breaks = np.unique(np.concatenate((np.array([s_t]), inner)))
+    n_q = gl_x.shape[0]
+    n_seg = breaks.shape[0] - 1
+    s = np.empty(n_seg * n_q)
+    w = np.empty(n_seg * n_q)
+    for a in range(n_seg):
+        width = 0.5 * (breaks[a + 1] - breaks[a])
+        s[a * n_q:(a + 1) * n_q] = width * gl_x + 0.5 * (breaks[a + 1] + breaks[a])
+        w[a * n_q:(a + 1) * n_q] = width * gl_w
+    return s, w
+
+
+def keep_out(
+    ctrl: FloatArray,
+    knots: FloatArray,
+    degree: int,
+    s_t: float,
+    avoid: FloatArray,
+    radius: float,
+    nodes_per_span: int,
+) -> tuple[float, FloatArray]:
+    """The keep-out barrier B(x_c, s_t) and its gradient, shape (2N,).
+
+    Compiled equivalent of ``tasks.keep_out`` (same arguments and quadrature).
+    """
+    x, w = gauss_legendre(int(nodes_per_span))
+    ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
+    dB = np.zeros(2 * ctrl.shape[0])
+    B = keep_out_terms(
+        ctrl, knots, int(degree), float(s_t),
+        np.ascontiguousarray(np.asarray(avoid, dtype=np.float64).reshape(-1, 2)), float(radius),
+        x, w, dB,
+    )
+    return float(B), dB
 
 
 def energy(

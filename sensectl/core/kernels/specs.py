@@ -55,7 +55,10 @@ class LawSettings(NamedTuple):
     K1, K2, K3 [1/s] and K4 [m^2/s]; the update period [s]; step_cap [m], the largest move of
     the information task per update with the whole budget left (it shrinks in proportion to the
     budget left); regularity_speed_cap [m/s], the saturation of the regularity task's rate
-    (see :func:`sensectl.core.kernels.law`); energy_budget, E_bar.
+    (see :func:`sensectl.core.kernels.law`); energy_budget, E_bar; keep_out [m], the radius r
+    of the keep-out barrier added to the regularity potential, and avoid (k, 2) [m], the markers
+    it keeps the remaining path away from (those whose measurement is singular at the marker,
+    ``sensors.singular_markers``; k = 0, no barrier, with squared ranges or keep_out = 0).
     """
 
     T_inv: FloatArray
@@ -72,6 +75,8 @@ class LawSettings(NamedTuple):
     step_cap: float
     regularity_speed_cap: float
     energy_budget: float
+    keep_out: float
+    avoid: FloatArray
 
 
 #: A spec as the kernels called from Python take it: the NamedTuple or its plain tuple.

@@ -40,6 +40,8 @@ NAMES: tuple[str, ...] = tuple(m.NAME for m in MODELS)
 #: Whether each code's measurement is an angle (its innovation is wrapped).
 ANGLES: tuple[bool, ...] = tuple(m.ANGLE for m in MODELS)
 NOISE_UNITS: dict[str, str] = {m.NAME: m.NOISE_UNITS for m in MODELS}
+#: Whether each code's measurement is singular at the marker (ranges, bearings).
+SINGULAR: tuple[bool, ...] = tuple(m.SINGULAR_AT_MARKER for m in MODELS)
 SQUARED_RANGE, RANGE, BEARING, RELATIVE_BEARING = range(4)
 
 
@@ -70,8 +72,22 @@ def depends_on_heading(code: int) -> bool:
 
 
 def singular_at_marker(code: int) -> bool:
-    """Whether model ``code``'s measurement is singular at the marker (ranges, bearings)."""
-    return int(code) != SQUARED_RANGE
+    """Whether model ``code``'s measurement is singular at the marker: ranges and bearings
+    (|H| or dH/dq unbounded as the robot nears it), not the paper's squared range (smooth)."""
+    return SINGULAR[int(code)]
+
+
+def singular_mask(models: IntArray) -> NDArray[np.bool_]:
+    """Which markers (one code each, shape (m,)) are singular at the marker, shape (m,): the
+    markers the pre-planning NLP and the law's keep-out barrier keep paths away from."""
+    return np.array([singular_at_marker(int(c)) for c in models], dtype=bool).reshape(-1)
+
+
+def singular_markers(markers: FloatArray, models: IntArray) -> FloatArray:
+    """The positions (k, 2) of the markers of :func:`singular_mask` (k = 0: none)."""
+    return np.ascontiguousarray(
+        np.asarray(markers, dtype=np.float64).reshape(-1, 2)[singular_mask(models)]
+    )
 
 
 @jit_inline

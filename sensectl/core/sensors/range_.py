@@ -21,6 +21,7 @@ FloatArray = NDArray[np.float64]
 NAME = "range"
 ANGLE = False
 NOISE_UNITS = "m^2 s"
+SINGULAR_AT_MARKER = True  # the direction (p - m)/r is undefined at r = 0
 #: Closer than this [m] to a marker the range's Jacobian is undefined.
 RANGE_FLOOR = 1e-6
 

@@ -24,6 +24,7 @@ FloatArray = NDArray[np.float64]
 NAME = "relative_bearing"
 ANGLE = True
 NOISE_UNITS = "rad^2 s"
+SINGULAR_AT_MARKER = True  # H grows as 1/r
 
 
 @jit_inline

@@ -2,8 +2,10 @@
 
 A model is one module of :mod:`sensectl.core.sensors` with
 
-* ``NAME`` (the name scenario files use), ``ANGLE`` (its innovation is wrapped) and
-  ``NOISE_UNITS`` (of its entry of R, a continuous-time intensity);
+* ``NAME`` (the name scenario files use), ``ANGLE`` (its innovation is wrapped),
+  ``NOISE_UNITS`` (of its entry of R, a continuous-time intensity) and ``SINGULAR_AT_MARKER``
+  (its measurement is singular at the marker: the pre-planning NLP and the law's keep-out
+  barrier keep paths ``[markers] keep_out`` from such markers);
 * ``row(x, y, theta, mx, my) -> Row``, compiled (``jit_inline``): whether the measurement is
   defined there, h, the row H = dh/dq (3,) and its Jacobian dH/dq (3, 3, row by row) at
   q = (x, y, theta) for the marker (mx, my);

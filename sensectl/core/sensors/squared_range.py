@@ -19,6 +19,7 @@ FloatArray = NDArray[np.float64]
 NAME = "squared_range"
 ANGLE = False  # the measurement is not an angle (its innovation is not wrapped)
 NOISE_UNITS = "m^4 s"
+SINGULAR_AT_MARKER = False  # h = r^2 is smooth everywhere
 
 @jit_inline
 def row(x: float, y: float, theta: float, mx: float, my: float) -> Row:
