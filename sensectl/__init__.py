@@ -3,7 +3,8 @@
 Importing the package decides, before any of its modules imports numba, where numba keeps the
 compiled kernels (``docs/architecture.md``, "Where the compiled kernels are cached"): the
 folder ``NUMBA_CACHE_DIR`` names when the user sets it, else a per-user cache folder keyed by
-the sensectl version (:func:`default_jit_cache_dir`), never the installed package, so that
+the sensectl version and the content of the compiled code (:func:`default_jit_cache_dir`),
+never the installed package, so that
 installs, upgrades and uninstalls leave nothing behind. The choice is exported as
 ``NUMBA_CACHE_DIR``, so every process of a sweep (fork server, pool workers, local Dask
 workers) inherits the same folder. When the folder cannot be written, the kernels are compiled
@@ -14,6 +15,7 @@ again) and one warning says so (:data:`JIT_CACHE_PROBLEM`).
 from __future__ import annotations
 
 import atexit
+import hashlib
 import logging
 import os
 import shutil
@@ -29,13 +31,36 @@ JIT_CACHE_DIR: Path
 JIT_CACHE_PROBLEM: str | None = None
 
 
+#: The files whose functions are compiled (numba, ``cache=True``), relative to the package.
+COMPILED_SOURCES = ("core/**/*.py", "recording/simplify.py")
+
+
+def compiled_sources_digest(package: Path | None = None) -> str:
+    """SHA-256 (first 12 hex digits) of every :data:`COMPILED_SOURCES` file's path and content.
+
+    numba invalidates a compiled function's cached code when *its own* file changes, not when a
+    function it calls, in another file, does: an upgrade that changed only a callee would load
+    the caller's stale code (and its numbers). A cache folder per digest cannot.
+    """
+    root = Path(__file__).parent if package is None else Path(package)
+    files = sorted({f for pattern in COMPILED_SOURCES for f in root.glob(pattern)})
+    digest = hashlib.sha256()
+    for path in files:
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(b"\0")
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def default_jit_cache_dir() -> Path:
     """The per-user cache folder of this version's compiled kernels.
 
-    ``$XDG_CACHE_HOME`` (else ``~/.cache``) ``/sensectl/<version>/numba`` on Linux,
-    ``~/Library/Caches/sensectl/<version>/numba`` on macOS, ``%LOCALAPPDATA%\\sensectl\\
-    <version>\\numba`` on Windows. numba keys each source file's entries by the file's folder
-    and content, so several installs of one version share it safely.
+    ``$XDG_CACHE_HOME`` (else ``~/.cache``) ``/sensectl/<version>/numba-<digest>`` on Linux,
+    ``~/Library/Caches/sensectl/<version>/numba-<digest>`` on macOS,
+    ``%LOCALAPPDATA%\\sensectl\\<version>\\numba-<digest>`` on Windows, ``<digest>`` that of
+    the compiled code (:func:`compiled_sources_digest`): a change to any compiled function gets
+    a fresh folder (folders of earlier code may be deleted at any time). numba keys each source
+    file's entries by the file's folder and content, so several installs of one code share it.
     """
     if sys.platform == "win32":
         base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
@@ -43,7 +68,7 @@ def default_jit_cache_dir() -> Path:
         base = Path.home() / "Library" / "Caches"
     else:
         base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "sensectl" / __version__ / "numba"
+    return base / "sensectl" / __version__ / f"numba-{compiled_sources_digest()}"
 
 
 def _unwritable(path: Path) -> str | None:

@@ -48,7 +48,8 @@ def test_the_kernel_cache_is_per_user_and_keyed_by_version(tmp_path: Path) -> No
     start = time.time() - 1
     done = python(COMPILE_ONE, {"XDG_CACHE_HOME": str(tmp_path / "xdg")})
     assert done.returncode == 0, done.stderr
-    expected = tmp_path / "xdg" / "sensectl" / sensectl.__version__ / "numba"
+    expected = (tmp_path / "xdg" / "sensectl" / sensectl.__version__
+                / f"numba-{sensectl.compiled_sources_digest()}")
     assert done.stdout.strip() == str(expected)
     assert list(expected.rglob("angles.wrap-*.nbi"))
     assert not new_kernel_files(PACKAGE, start)  # nothing written into the package
@@ -204,3 +205,19 @@ def test_install_run_reinstall_editable_and_run_again(tmp_path: Path) -> None:
                            capture_output=True, text=True, env=env, cwd=outside, check=True)
     assert Path(where.stdout.strip()) == source / "sensectl" / "__init__.py"
     assert not list((source / "sensectl").rglob("*.nbi"))
+
+
+def test_the_cache_folder_changes_with_any_compiled_file(tmp_path: Path) -> None:
+    """numba re-validates a function's cache against its own file only: a change to a callee in
+    another file must lead to another folder (a copy of the package's compiled sources, edited)."""
+    copy = tmp_path / "sensectl"
+    shutil.copytree(PACKAGE / "core", copy / "core")
+    (copy / "recording").mkdir()
+    shutil.copy(PACKAGE / "recording" / "simplify.py", copy / "recording" / "simplify.py")
+    digest = sensectl.compiled_sources_digest(copy)
+    assert digest == sensectl.compiled_sources_digest(PACKAGE)
+    callee = copy / "core" / "kernels" / "spline.py"  # called from law, riccati, gramian, ...
+    callee.write_text(callee.read_text() + "\n# an edit\n")
+    assert sensectl.compiled_sources_digest(copy) != digest
+    (copy / "recording" / "simplify.py").unlink()
+    assert sensectl.compiled_sources_digest(copy) not in (digest, "")

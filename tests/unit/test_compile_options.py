@@ -47,3 +47,19 @@ def test_compile_options_are_explicit(
         assert key in options, f"{name} leaves {key!r} to its first caller"
         assert options[key] == _jit._OPTIONS[key], f"{name}: {key}"
     assert type(dispatcher._cache).__name__ != "NullCache", f"{name} is not cached on disk"
+
+
+def test_every_file_of_compiled_functions_keys_the_cache_folder() -> None:
+    """The cache folder's digest covers every source that compiles functions
+    (``sensectl.COMPILED_SOURCES``): one left out would load a stale callee after an edit."""
+    import re
+    from pathlib import Path
+
+    import sensectl
+
+    package = Path(sensectl.__file__).parent
+    covered = {f for pattern in sensectl.COMPILED_SOURCES for f in package.glob(pattern)}
+    compiling = re.compile(r"^\s*@jit\b|\bnjit\(|\bnb\.jit\(|\bnumba\.jit\(", re.MULTILINE)
+    found = {f for f in package.rglob("*.py") if compiling.search(f.read_text())}
+    assert found, "no compiled function found: the pattern is wrong"
+    assert found <= covered, sorted(str(f.relative_to(package)) for f in found - covered)
