@@ -459,15 +459,10 @@ def test_rrd_draws_the_filter_only_where_it_differs(tmp_path: Path, differs: str
         assert (7 in rows.tolist()) == (which == "min")  # a NaN is drawn, as the table's
 
 
-def test_real_runs_draw_the_filter_of_og_only(tmp_path: Path) -> None:
-    """In real closed-loop runs CRE's filter is the consistent one (not drawn), OG's ignores
-    the process noise (drawn at every step but t0, where both are P0's)."""
-    try:
-        from sensectl.config import PathConfig, PlannerConfig, RunConfig, SimulationConfig
-        from sensectl.simulate import run
-    except ImportError as exc:  # the simulator is written in parallel
-        pytest.skip(f"sensectl.simulate not available: {exc}")
-    from sensectl.recording.rerun import filter_rows, write_rrd
+def short_run(planner: str) -> RunResult:
+    """A real closed-loop run, short: 3 J of budget, 0.02 s steps, small horizons."""
+    from sensectl.config import PathConfig, PlannerConfig, RunConfig, SimulationConfig
+    from sensectl.simulate import run
 
     config = RunConfig(
         path=PathConfig(energy=3.0),
@@ -476,8 +471,16 @@ def test_real_runs_draw_the_filter_of_og_only(tmp_path: Path) -> None:
         ),
         simulation=SimulationConfig(dt=0.02, time_cap=10),
     )
+    return run(config, planner, 0)
+
+
+def test_real_runs_draw_the_filter_of_og_only(tmp_path: Path) -> None:
+    """In real closed-loop runs CRE's filter is the consistent one (not drawn), OG's ignores
+    the process noise (drawn at every step but t0, where both are P0's)."""
+    from sensectl.recording.rerun import filter_rows, write_rrd
+
     for planner in ("cre", "og"):
-        res = run(config, planner, 0)
+        res = short_run(planner)
         ts = res.timeseries
         write_rrd(res, tmp_path / f"{planner}.rrd", {"scenario": "quick"})
         data = _read_rrd(tmp_path / f"{planner}.rrd")
@@ -999,21 +1002,9 @@ def test_view_spawns_viewer_on_the_file(
 
 
 def test_real_run_round_trips(tmp_path: Path) -> None:
-    try:
-        from sensectl.config import PathConfig, PlannerConfig, RunConfig, SimulationConfig
-        from sensectl.simulate import run
-    except ImportError as exc:  # the simulator is written in parallel
-        pytest.skip(f"sensectl.simulate not available: {exc}")
     from sensectl.recording import write_recordings
 
-    config = RunConfig(
-        path=PathConfig(energy=3.0),
-        planner=PlannerConfig(
-            horizon_steps=40, quadrature_nodes=40, preplan_iterations=10, period=0.02
-        ),
-        simulation=SimulationConfig(dt=0.02, time_cap=10),
-    )
-    res = run(config, "cre", 0)
+    res = short_run("cre")
     write_recordings(res, tmp_path, {"scenario": "quick"})
     ts = res.timeseries
 
