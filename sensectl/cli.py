@@ -140,14 +140,19 @@ app = typer.Typer(
 def _main(
     debug: Annotated[bool, typer.Option(
         _DEBUG_FLAG, help=f"Print the traceback of an error (also {DEBUG_VARIABLE}=1); "
-                          "accepted anywhere on the command line.")] = False,
+                          "accepted anywhere on the command line (default: off, an error is "
+                          "one line).")] = False,
 ) -> None:
     """Optimal active sensing with process and measurement noise (Cognetti et al., ICRA 2018)."""
 
+# Help strings give their defaults as "(default: ...)" (or Typer appends "[default: VALUE]"):
+# the help is rich markup, and rich drops "[default: ...]" written into a help string as an
+# unknown tag (tests/unit/test_cli_help.py).
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
 OutOpt = Annotated[
     Path | None,
-    typer.Option("--out", "-o", help="Results folder [default: results/<scenario name>]."),
+    typer.Option("--out", "-o", help="Results folder (default: results/<scenario name> in "
+                 "the current folder).", show_default=False),
 ]
 RecordOpt = Annotated[
     str | None,
@@ -156,11 +161,13 @@ RecordOpt = Annotated[
                       "history plan.parquet): every run, every planner and grid point of the K "
                       "lowest seed indices, or none (every run keeps its summary and time "
                       "series; a wider choice later re-runs the runs it adds, with the same "
-                      "numbers) [default: the scenario's [simulation] record, first:3].",
+                      "numbers); default: the scenario's simulation.record (first:3 unless the "
+                      "scenario sets it).",
                  show_default=False),
 ]
 NoRecordOpt = Annotated[
-    bool, typer.Option("--no-record", help="No records: the same as --record none.")
+    bool, typer.Option("--no-record", help="No records: the same as --record none (default: "
+                       "off, --record decides).")
 ]
 
 
@@ -170,7 +177,8 @@ def _record_choice(record: str | None, no_record: bool) -> str | None:
         _fail([f"--record: {record!r} contradicts --no-record (the same as --record none)"])
     return "none" if no_record else record
 ForceOpt = Annotated[
-    bool, typer.Option("--force", help="Replace results of another scenario in --out.")
+    bool, typer.Option("--force", help="Replace results of another scenario in --out (default: "
+                       "off, such a folder stops the command and nothing is written).")
 ]
 
 
@@ -380,8 +388,8 @@ def run(
     scenario: ScenarioArg,
     planner: Annotated[
         list[str] | None,
-        typer.Option("--planner", "-p", help="Planner to run (repeatable) [default: the "
-                     "scenario's planners].", show_default=False),
+        typer.Option("--planner", "-p", help="Planner to run, repeatable (default: the "
+                     "scenario's `planners`).", show_default=False),
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed index k (0-based).")] = 0,
     out: OutOpt = None,
@@ -416,20 +424,23 @@ def sweep(
     scenario: ScenarioArg,
     seeds: Annotated[
         int | None,
-        typer.Option("--seeds", help="Seed indices 0..N-1 [default: the scenario's seeds].",
+        typer.Option("--seeds", help="Seed indices 0..N-1 (default: the scenario's `seeds`).",
                      show_default=False),
     ] = None,
     jobs: Annotated[
         int | None,
-        typer.Option("--jobs", "-j", help="Workers [default: the number of CPUs].",
+        typer.Option("--jobs", "-j", help="Workers (default: the number of CPUs).",
                      show_default=False),
     ] = None,
     executor: Annotated[
-        Literal["process", "dask"], typer.Option("--executor", help="Where runs execute.")
+        Literal["process", "dask"],
+        typer.Option("--executor", help="Where runs execute: process (worker processes on this "
+                                        "machine) or dask (a Dask cluster, see --scheduler)."),
     ] = "process",
     scheduler: Annotated[
         str | None,
-        typer.Option("--scheduler", help="Dask scheduler address [default: a local cluster].",
+        typer.Option("--scheduler", help="Dask scheduler address, tcp://HOST:PORT (default: a "
+                                           "local cluster).",
                      show_default=False),
     ] = None,
     connect_timeout: Annotated[
@@ -442,7 +453,9 @@ def sweep(
     record: RecordOpt = None,
     no_record: NoRecordOpt = False,
     force: ForceOpt = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    quiet: Annotated[bool, typer.Option(
+        "--quiet", "-q", help="No progress bar (default: off, a progress bar on stderr).")
+    ] = False,
 ) -> None:
     """Run seeds x grid points x planners, resuming what a previous sweep left undone."""
     sc = _load(scenario)
@@ -558,13 +571,15 @@ def view(
              "--seed side by side.", show_default=False)],
     seed: Annotated[int | None, typer.Option(
         "--seed", help="With a results folder: the seed index whose planners are shown side "
-                       "by side [default: 0].", show_default=False)] = None,
+                       "by side (default: 0).", show_default=False)] = None,
     point: Annotated[str | None, typer.Option(
-        "--point", help="With a grid sweep's folder: the grid point (p000, p001, ...).",
+        "--point", help="The grid point (p000, p001, ...): required with a grid sweep's "
+                        "folder, unused otherwise.",
         show_default=False)] = None,
     web: Annotated[bool, typer.Option(
         "--web", help="Serve the recording to a browser (Rerun's web viewer) and print its "
-                      "URL, instead of opening a window; Ctrl-C stops.")] = False,
+                      "URL, instead of opening a window; Ctrl-C stops (default: off, a viewer "
+                      "window opens).")] = False,
     web_port: Annotated[int, typer.Option(
         "--web-port", help="With --web: the web viewer's HTTP port (0: a free one).")] = 9090,
     grpc_port: Annotated[int, typer.Option(
