@@ -42,12 +42,12 @@ OKABE_ITO: dict[str, str] = {
     "reddish_purple": "#CC79A7",
 }
 
-#: The colour of every registered planner (and of those announced: ``cg``, issue 15).
+#: The colour of every registered planner (``config.PLANNER_NAMES``).
 PLANNER_COLORS: dict[str, str] = {
     "cre": OKABE_ITO["bluish_green"],  # the paper's Fig. 2: CRE green
     "og": OKABE_ITO["vermillion"],  # OG red
     "random": OKABE_ITO["blue"],  # random blue
-    "cg": OKABE_ITO["reddish_purple"],  # constructibility Gramian (issue 15)
+    "cg": OKABE_ITO["reddish_purple"],  # constructibility Gramian
 }
 #: Okabe-Ito hues no planner has yet, for the next ones registered (orange first: an OG variant).
 SPARE_COLORS: tuple[str, ...] = (OKABE_ITO["orange"], OKABE_ITO["sky_blue"])

@@ -205,11 +205,6 @@ def save(figure: Figure, path: Path) -> None:
         figure.savefig(path, format=fmt, dpi=DPI, metadata=_METADATA[fmt])
 
 
-def save_png(fig: Figure, path: Path) -> None:
-    """Write ``fig`` as PNG (kept for callers of the PNG-only report)."""
-    save(fig, path.with_suffix(".png"))
-
-
 def _new_figure(width: float, height: float) -> Figure:
     """A figure of ``width`` x ``height`` inches with constrained layout and tight padding."""
     engine = ConstrainedLayoutEngine(w_pad=0.03, h_pad=0.03, wspace=0.04, hspace=0.04)

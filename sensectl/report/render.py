@@ -674,8 +674,8 @@ def _files_text(image: Image, link: Callable[[str, str], str]) -> str:
 # ---------------------------------------------------------------------------------------------
 # HTML
 
-#: Width [px] the page is laid out for; the tables wrap their headers (and long text) to fit it.
-PAGE_WIDTH = 1400
+# The page is laid out for a 1400 px window: the tables wrap their headers (and long text) to
+# fit it (tests/integration/test_report_browser.py checks that nothing scrolls sideways).
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 1.5em auto;
        max-width: 1320px; padding: 0 1em; color: #222; line-height: 1.45; }

@@ -32,7 +32,7 @@ WINDOW_WIDTH = 1400
 LAYOUT_SLACK_PX = 1
 #: Seconds Chromium may take (it takes ~1 s).
 BROWSER_TIMEOUT_S = 90
-#: Five planners: three registered, the announced ``cg``, and one unknown name.
+#: Five planners: the four registered (``cg`` among them) and one unknown name.
 PLANNERS = ("cre", "og", "random", "cg", "og_vaware")
 
 _PROBE = """<script>
