@@ -12,12 +12,10 @@ is then scaled about its first point until E(x_c, 0, 1) equals the budget.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.config import PathConfig
 from sensectl.core import bspline, tasks
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 class InfeasibleBudget(ValueError):

@@ -39,20 +39,18 @@ from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.config import PLANNER_NAMES, RunConfig
 from sensectl.core import bspline, ekf, kernels, loop_step, sensors
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
+from sensectl.core.types import FloatArray
 from sensectl.initial_paths import InfeasibleBudget, random_path, straight_path
 from sensectl.planners import Planner, PlanningProblem, law_step, make_planner
 from sensectl.preplanning import Preplan, preplan
 from sensectl.preplanning.optimum import Optimum, offline_optimum, starts
 from sensectl.runlog import RunLog, summary_row
 from sensectl.runresult import RunResult
-
-FloatArray = NDArray[np.float64]
 
 PURPOSE_PATH, PURPOSE_ACTUATION, PURPOSE_MEASUREMENT, PURPOSE_OPTIMUM = 0, 1, 2, 3
 

@@ -9,11 +9,9 @@ derivatives, "The NURBS Book" A2.2/A2.3, compiled with numba for the planner's h
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 def clamped_uniform_knots(n_ctrl: int, degree: int) -> FloatArray:

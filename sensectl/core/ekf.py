@@ -18,14 +18,12 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core import markers as mk
 from sensectl.core import unicycle as uni
 from sensectl.core._jit import jit
 from sensectl.core.angles import wrap
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 class Belief(NamedTuple):

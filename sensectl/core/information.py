@@ -25,11 +25,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core import bspline, sensors
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 @dataclass(frozen=True)

@@ -33,9 +33,9 @@ from sensectl.core._jit import jit
 from sensectl.core.angles import wrap
 from sensectl.core.bspline import basis_derivatives
 from sensectl.core.sensors import is_angle, measurement_row
+from sensectl.core.types import FloatArray
 from sensectl.core.unicycle import _arc
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 #: ``step`` status codes.

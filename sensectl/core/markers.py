@@ -10,12 +10,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core import sensors
 from sensectl.core.angles import wrap
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 def _codes(markers: FloatArray, models: Sequence[int] | None) -> Sequence[int]:

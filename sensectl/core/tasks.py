@@ -26,11 +26,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core import information
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 def damped_pinv(J: FloatArray, rcond: float) -> FloatArray:

@@ -17,11 +17,9 @@ The flat outputs are the position (x, y) = gamma(s). Along the path at constant 
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 def wheel_matrix(wheel_radius: float, wheel_base: float) -> FloatArray:

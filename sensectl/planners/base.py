@@ -5,13 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-import numpy as np
-from numpy.typing import NDArray
-
 from sensectl.config import PlannerConfig
+from sensectl.core.types import FloatArray
 from sensectl.planners.problem import PlanningProblem
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -6,14 +6,12 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.config import PlannerConfig
 from sensectl.core import kernels
+from sensectl.core.types import FloatArray
 from sensectl.planners.base import Objective
 from sensectl.planners.problem import PlanningProblem
-
-FloatArray = NDArray[np.float64]
 
 
 class CREPlanner:

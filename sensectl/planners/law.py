@@ -5,13 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core import kernels
+from sensectl.core.types import FloatArray
 from sensectl.planners.base import Objective, Planner
 from sensectl.planners.problem import PlanningProblem
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

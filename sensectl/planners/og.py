@@ -4,14 +4,12 @@ the observability Gramian of the future measurements (eqs. 3-4)."""
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.config import PlannerConfig
 from sensectl.core import kernels
+from sensectl.core.types import FloatArray
 from sensectl.planners.base import Objective
 from sensectl.planners.problem import PlanningProblem
-
-FloatArray = NDArray[np.float64]
 
 
 class OGPlanner:

@@ -10,8 +10,8 @@ from numpy.typing import NDArray
 
 from sensectl.config import PlannerConfig, RunConfig
 from sensectl.core import bspline, kernels, sensors, unicycle
+from sensectl.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 

@@ -3,13 +3,9 @@ and on budget by the same law)."""
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import NDArray
-
 from sensectl.config import PlannerConfig
+from sensectl.core.types import FloatArray
 from sensectl.planners.problem import PlanningProblem
-
-FloatArray = NDArray[np.float64]
 
 
 class RandomPlanner:

@@ -14,14 +14,12 @@ several starts, for the bound that the report compares every pre-plan with.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
+from sensectl.core.types import FloatArray
 from sensectl.planners import Planner, PlanningProblem
 from sensectl.preplanning.law import law_preplan
 from sensectl.preplanning.nlp import nlp_preplan
 from sensectl.preplanning.result import Preplan
-
-FloatArray = NDArray[np.float64]
 
 __all__ = ["Preplan", "law_preplan", "nlp_preplan", "preplan"]
 

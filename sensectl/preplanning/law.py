@@ -9,13 +9,11 @@ law's equilibrium, not to the optimum; :mod:`.nlp` solves the same problem direc
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core import kernels, loop_step
+from sensectl.core.types import FloatArray
 from sensectl.planners import Planner, PlanningProblem, ascent
 from sensectl.preplanning.result import Preplan
-
-FloatArray = NDArray[np.float64]
 
 
 def law_preplan(

@@ -43,15 +43,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core import bspline, kernels, sensors
 from sensectl.core.angles import wrap
+from sensectl.core.types import FloatArray
 from sensectl.planners import Objective, Planner, PlanningProblem
 from sensectl.preplanning.law import law_preplan
 from sensectl.preplanning.result import Preplan
-
-FloatArray = NDArray[np.float64]
 
 #: A feasible result spends the budget within this relative error (the tests' bound too).
 ENERGY_RTOL = 1e-6

@@ -16,15 +16,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.config import RunConfig
 from sensectl.core import bspline
+from sensectl.core.types import FloatArray
 from sensectl.initial_paths import InfeasibleBudget, random_path
 from sensectl.planners import Planner, PlanningProblem
 from sensectl.preplanning.nlp import PreplanningNLP, solve
-
-FloatArray = NDArray[np.float64]
 
 #: Two local optima whose paths stay within this distance [m] of each other are one optimum.
 SAME_PATH_DISTANCE = 0.01

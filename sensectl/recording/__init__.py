@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import BSpline
 
 from sensectl import __version__
+from sensectl.core.types import FloatArray
 from sensectl.results import atomic_output
 from sensectl.runresult import RunResult
 
@@ -48,8 +49,6 @@ __all__ = [
     "encode_recordings",
     "write_recordings",
 ]
-
-FloatArray = NDArray[np.float64]
 
 RRD_NAME = "recording.rrd"
 MCAP_NAME = "recording.mcap"

@@ -55,6 +55,7 @@ from numpy.typing import NDArray
 from rerun.error_utils import catch_and_log_exceptions
 
 from sensectl import __version__, palette, results
+from sensectl.core.types import FloatArray
 from sensectl.recording import (
     RRD_NAME,
     RecordingError,
@@ -81,8 +82,6 @@ __all__ = [
     "spawn_viewer",
     "write_combined",
 ]
-
-FloatArray = NDArray[np.float64]
 
 APPLICATION_ID = "sensectl"
 #: Folder of the cached side-by-side recordings, inside the results folder.

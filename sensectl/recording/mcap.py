@@ -88,6 +88,7 @@ from mcap_protobuf.schema import register_schema
 from numpy.typing import NDArray
 
 from sensectl import palette
+from sensectl.core.types import FloatArray
 from sensectl.recording import (
     atomic_output,
     covariance_ellipses,
@@ -100,8 +101,6 @@ from sensectl.recording import (
 from sensectl.runresult import RunResult
 
 __all__ = ["FRAME", "SCENE_RATE", "TOPICS", "flat_message", "scene_steps", "write_mcap"]
-
-FloatArray = NDArray[np.float64]
 
 FRAME = "world"
 #: Target rate [Hz] of the frames: ``/scene``, ``/tf``, ``/planner``, poses (metrics: every step).

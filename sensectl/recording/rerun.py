@@ -98,6 +98,7 @@ from numpy.typing import NDArray
 from rerun.error_utils import catch_and_log_exceptions
 
 from sensectl import palette
+from sensectl.core.types import FloatArray
 from sensectl.recording import (
     RRD_NAME,
     RecordingError,
@@ -116,7 +117,6 @@ from sensectl.runresult import RunResult
 
 __all__ = ["RecordingError", "blueprint", "folder_blueprint", "layout", "view", "write_rrd"]
 
-FloatArray = NDArray[np.float64]
 #: Makes the columns of the rows ``[a, b)`` of one entity (:meth:`_Timeline.send`).
 Columns = Callable[[int, int], Iterable[Any]]
 

@@ -16,9 +16,9 @@ from typing import cast
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["PLOT_TOLERANCE", "as_columns", "simplify"]
+from sensectl.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
+__all__ = ["PLOT_TOLERANCE", "as_columns", "simplify"]
 
 #: A plot leaves out the rows a straight line through their kept neighbours draws within this
 #: fraction of the series' range (:func:`simplify`): a pixel of a plot 1000 pixels high.

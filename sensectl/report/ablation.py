@@ -31,11 +31,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from numpy.typing import NDArray
 
+from sensectl.core.types import FloatArray
 from sensectl.report.stats import BOOTSTRAP_RESAMPLES, CI_LEVEL, MIN_GROUP, holm, signed_rank
-
-FloatArray = NDArray[np.float64]
 
 REPLAN = "planner.replan"
 OG_VAWARE = "planner.og_models_actuation_noise"

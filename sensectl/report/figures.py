@@ -36,14 +36,12 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.lines import Line2D
-from numpy.typing import NDArray
 
 from sensectl import palette
 from sensectl.core.angles import wrap
 from sensectl.core.bspline import basis_matrix, clamped_uniform_knots
+from sensectl.core.types import FloatArray
 from sensectl.report.stats import CI_LEVEL, METRIC_LABELS, bootstrap_median_ci, finite
-
-FloatArray = NDArray[np.float64]
 
 #: Formats a figure can be written in.
 FIGURE_FORMATS: tuple[str, ...] = ("png", "pdf", "svg")

@@ -26,13 +26,11 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from numpy.typing import NDArray
 
+from sensectl.core.types import FloatArray
 from sensectl.palette import planner_color
 from sensectl.report import figures
 from sensectl.report.stats import PAPER_TABLE1
-
-FloatArray = NDArray[np.float64]
 
 PLANNERS = ("cre", "og")
 LAMBDAS = ("info_lambda_min", "info_lambda_max")

@@ -12,8 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.core._jit import jit
+from sensectl.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 #: Singular values <= RCOND * s_max are truncated (numpy's ``pinv`` rule).
 RCOND = 1e-8

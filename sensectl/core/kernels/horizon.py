@@ -37,8 +37,8 @@ from sensectl.core.sensors import (
     depends_on_heading,
     information,
 )
+from sensectl.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 # columns of the per-node tables: ``par`` (what the sweeps read) holds scalars and c I, ``dpar``

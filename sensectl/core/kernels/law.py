@@ -10,15 +10,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit
 from sensectl.core.angles import wrap
 from sensectl.core.kernels.composition import DROP_TOL, RCOND, prioritized
 from sensectl.core.kernels.quadrature import coherency_jacobian, keep_out_terms, quadrature_terms
 from sensectl.core.kernels.specs import LawSettings, LawSettingsArg, SplineArg, SplineSpec
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 @jit

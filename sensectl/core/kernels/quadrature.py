@@ -12,13 +12,11 @@ import functools
 import math
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit, jit_inline
 from sensectl.core.bspline import basis_derivatives, find_span
 from sensectl.core.kernels.spline import horner, project, sample_basis, span_taylor
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 @functools.lru_cache(maxsize=32)

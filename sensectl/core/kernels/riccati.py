@@ -20,7 +20,6 @@ models).
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit, jit_inline
 from sensectl.core.kernels.horizon import (
@@ -37,8 +36,7 @@ from sensectl.core.kernels.horizon import (
 from sensectl.core.kernels.schatten import plus_symmetric, schatten_cotangent
 from sensectl.core.kernels.specs import InformationArg, InformationSpec, SplineArg, SplineSpec
 from sensectl.core.kernels.spline import project
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 @jit_inline

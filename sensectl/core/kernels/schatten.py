@@ -12,11 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit, jit_inline
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 
 @jit_inline

@@ -18,7 +18,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
+
 IntArray = NDArray[np.int64]
 
 

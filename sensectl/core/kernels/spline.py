@@ -15,8 +15,8 @@ from numpy.typing import NDArray
 
 from sensectl.core._jit import jit, jit_inline
 from sensectl.core.bspline import basis_derivatives, find_span
+from sensectl.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 

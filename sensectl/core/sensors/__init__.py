@@ -30,8 +30,8 @@ from numpy.typing import NDArray
 from sensectl.core._jit import jit_inline
 from sensectl.core.sensors import bearing, range_, relative_bearing, squared_range
 from sensectl.core.sensors.row import Row
+from sensectl.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 #: The registered models; a model's code is its index.

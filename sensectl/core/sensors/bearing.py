@@ -11,13 +11,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit_inline
 from sensectl.core.sensors.range_ import RANGE_FLOOR
 from sensectl.core.sensors.row import Row
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 NAME = "bearing"
 ANGLE = True

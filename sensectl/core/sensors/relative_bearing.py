@@ -12,14 +12,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit_inline
 from sensectl.core.angles import wrap
 from sensectl.core.sensors import bearing
 from sensectl.core.sensors.row import Row
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 NAME = "relative_bearing"
 ANGLE = True

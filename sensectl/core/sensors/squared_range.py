@@ -9,12 +9,10 @@ the markers.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sensectl.core._jit import jit_inline
 from sensectl.core.sensors.row import Row
-
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 NAME = "squared_range"
 ANGLE = False  # the measurement is not an angle (its innovation is not wrapped)
