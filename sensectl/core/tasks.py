@@ -95,18 +95,6 @@ def quadrature(knots: FloatArray, s_t: float, nodes_per_span: int) -> tuple[Floa
     return np.concatenate(nodes), np.concatenate(weights)
 
 
-def energy_density(gd: FloatArray, gdd: FloatArray, T_inv: FloatArray, M: FloatArray) -> FloatArray:
-    """e(s) = sqrt(u^T M u) dt/ds at constant speed, shape (n_pts,).
-
-    With n = |gamma'| and chi = (x'y'' - y'x'')/n^2 (so that curvature = chi / n), the wheel speeds
-    per unit speed are T^{-1}(1, kappa) and e = |T^{-1}(n, chi)|_M, independent of v.
-    """
-    n = np.hypot(gd[:, 0], gd[:, 1])
-    chi = (gd[:, 0] * gdd[:, 1] - gd[:, 1] * gdd[:, 0]) / n**2
-    u = np.stack([n, chi], axis=1) @ T_inv.T
-    return np.asarray(np.sqrt(np.einsum("pi,ij,pj->p", u, M, u)))
-
-
 def energy(
     ctrl: FloatArray,
     knots: FloatArray,
@@ -116,7 +104,12 @@ def energy(
     M: FloatArray,
     nodes_per_span: int,
 ) -> tuple[float, FloatArray]:
-    """Future control effort E(x_c, s_t, 1) (eq. 6 with dt/ds) and its gradient, shape (2N,)."""
+    """Future control effort E(x_c, s_t, 1) (eq. 6 with dt/ds) and its gradient, shape (2N,).
+
+    The integrand is e(s) = sqrt(u^T M u) dt/ds at constant speed: with n = |gamma'| and
+    chi = (x'y'' - y'x'')/n^2 (so that curvature = chi / n), the wheel speeds per unit speed are
+    T^{-1}(1, kappa) and e = |T^{-1}(n, chi)|_M, independent of v.
+    """
     s, w = quadrature(knots, s_t, nodes_per_span)
     if len(s) == 0:
         return 0.0, np.zeros(2 * ctrl.shape[0])
