@@ -23,15 +23,19 @@ import numba as nb
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
-_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}
+
+def options() -> dict[str, Any]:
+    """The options above, as keywords of ``numba.njit``: a new dict (and ``fastmath`` set) per
+    call, so the module holds no mutable state (numba keeps the set it is given)."""
+    return {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}
 
 
 def jit(fn: _F) -> _F:
     """``numba.njit`` with the options above."""
-    return cast(_F, nb.njit(**_OPTIONS)(fn))
+    return cast(_F, nb.njit(**options())(fn))
 
 
 def jit_inline(fn: _F) -> _F:
     """:func:`jit`, inlined at numba IR level: the small hot helpers, and degree-generic bodies,
     whose loops unroll when the call site passes the constant degree 3."""
-    return cast(_F, nb.njit(inline="always", **_OPTIONS)(fn))
+    return cast(_F, nb.njit(inline="always", **options())(fn))

@@ -45,7 +45,7 @@ def test_compile_options_are_explicit(
     options = dispatcher.targetoptions
     for key in ("error_model", "fastmath"):  # the options that change the numbers
         assert key in options, f"{name} leaves {key!r} to its first caller"
-        assert options[key] == _jit._OPTIONS[key], f"{name}: {key}"
+        assert options[key] == _jit.options()[key], f"{name}: {key}"
     assert type(dispatcher._cache).__name__ != "NullCache", f"{name} is not cached on disk"
 
 

@@ -55,7 +55,7 @@ from sensectl.core.kernels.quadrature import (
 from sensectl.core.kernels.riccati import cre_cost_grad
 from sensectl.core.kernels.specs import InformationSpec, LawSettings, SplineSpec
 
-__all__ = [
+__all__ = (
     "InformationSpec",
     "LawSettings",
     "SplineSpec",
@@ -68,4 +68,4 @@ __all__ = [
     "og_cost_grad",
     "prioritized_velocity",
     "regularity",
-]
+)

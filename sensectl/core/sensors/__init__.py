@@ -39,7 +39,8 @@ MODELS = (squared_range, range_, bearing, relative_bearing)
 NAMES: tuple[str, ...] = tuple(m.NAME for m in MODELS)
 #: Whether each code's measurement is an angle (its innovation is wrapped).
 ANGLES: tuple[bool, ...] = tuple(m.ANGLE for m in MODELS)
-NOISE_UNITS: dict[str, str] = {m.NAME: m.NOISE_UNITS for m in MODELS}
+#: The units of each code's entry of R (a continuous-time intensity).
+NOISE_UNITS: tuple[str, ...] = tuple(m.NOISE_UNITS for m in MODELS)
 #: Whether each code's measurement is singular at the marker (ranges, bearings).
 SINGULAR: tuple[bool, ...] = tuple(m.SINGULAR_AT_MARKER for m in MODELS)
 SQUARED_RANGE, RANGE, BEARING, RELATIVE_BEARING = range(4)
