@@ -3,7 +3,9 @@
 Adding a parameter means one field in a ``sensectl.config`` dataclass (the runtime value and its
 default) and one in the scenario section of the same name (validation, units, description, the
 default read from the dataclass); ``Scenario.to_config`` copies by name. These checks fail when
-one side is added without the other.
+one side is added without the other, and when a field of any section, ``[markers]`` and
+``[actuation]`` included (they make the derived sensing configuration), does not reach the run
+configuration.
 """
 
 from __future__ import annotations
@@ -14,7 +16,13 @@ import typing
 import pytest
 
 from sensectl.config import RunConfig
-from sensectl.scenario import _SECTIONS, CONFIG_SECTIONS, ScenarioError, parse_scenario
+from sensectl.scenario import (
+    _SECTIONS,
+    CONFIG_SECTIONS,
+    Scenario,
+    ScenarioError,
+    parse_scenario,
+)
 
 
 @pytest.mark.parametrize("section", sorted(CONFIG_SECTIONS))
@@ -38,26 +46,89 @@ def test_a_scenario_of_defaults_is_the_default_config() -> None:
     assert parse_scenario({"name": "defaults"}).to_config() == RunConfig()
 
 
+#: Where each field of the sections that ``Scenario.to_config`` does not copy by name lands: the
+#: sensing configuration (``R = markers.scale * diag(markers.noise)``, the positions scaled by
+#: ``markers.position_scale``, ``V = actuation.scale * diag(actuation.noise)``).
+DERIVED: dict[str, dict[str, set[str]]] = {
+    "markers": {
+        "positions": {"sensing.markers"},
+        "position_scale": {"sensing.markers"},
+        "model": {"sensing.models"},
+        "models": {"sensing.models"},
+        "noise": {"sensing.measurement_noise"},
+        "scale": {"sensing.measurement_noise"},
+        "keep_out": {"sensing.keep_out"},
+    },
+    "actuation": {
+        "noise": {"sensing.actuation_noise"},
+        "scale": {"sensing.actuation_noise"},
+    },
+}
+FIELDS = [(section, name) for section in sorted(_SECTIONS)
+          for name in _SECTIONS[section].model_fields]
+
+
+def test_every_section_is_copied_or_derived() -> None:
+    """Each section is copied by name or listed in :data:`DERIVED`, with all of its fields (a
+    field added to ``[markers]`` or ``[actuation]`` must say where it lands)."""
+    assert set(_SECTIONS) == set(CONFIG_SECTIONS) | set(DERIVED)
+    assert not set(CONFIG_SECTIONS) & set(DERIVED)
+    for section, fields in DERIVED.items():
+        assert set(fields) == set(_SECTIONS[section].model_fields), section
+
+
+@pytest.mark.parametrize(("section", "name"), FIELDS, ids=[f"{s}.{n}" for s, n in FIELDS])
+def test_every_field_reaches_the_config(section: str, name: str) -> None:
+    """A changed value in any field of any section changes the run configuration, there and
+    only there: the config field of the same name, or the sensing fields of :data:`DERIVED`."""
+    base = parse_scenario({"name": "x"})
+    scenario, _ = _changed(base, section, name)
+    expected = DERIVED[section][name] if section in DERIVED else {f"{section}.{name}"}
+    assert _differences(base.to_config(), scenario.to_config()) == expected
+
+
 @pytest.mark.parametrize("section", sorted(CONFIG_SECTIONS))
 def test_every_field_is_copied(section: str) -> None:
     """A changed value in any field of the section reaches the config field of the same name."""
     base = parse_scenario({"name": "x"})
-    checked = 0
-    fields = _SECTIONS[section].model_fields
-    for name, info in fields.items():
-        value = getattr(getattr(base, section), name)
-        for factor in (2.0, 0.5):  # doubled, or halved where a rule refuses the double (dt)
-            changed = _another_value(value, info.annotation, factor)
-            try:
-                scenario = base.with_overrides({f"{section}.{name}": changed})
-                break
-            except ScenarioError:
-                continue
-        else:
-            raise AssertionError(f"{section}.{name}: no other valid value tried")
+    for name in _SECTIONS[section].model_fields:
+        scenario, changed = _changed(base, section, name)
         assert getattr(getattr(scenario.to_config(), section), name) == _as_config(changed), name
-        checked += 1
-    assert checked == len(fields)
+
+
+def _changed(base: Scenario, section: str, name: str) -> tuple[Scenario, object]:
+    """``base`` with another valid value of ``section.name``, and that value."""
+    info = _SECTIONS[section].model_fields[name]
+    value = getattr(getattr(base, section), name)
+    for changed in _other_values(value, info.annotation):
+        try:
+            return base.with_overrides({f"{section}.{name}": changed}), changed
+        except ScenarioError:
+            continue  # a rule refuses it (dt doubled, a list of the wrong length): the next
+    raise AssertionError(f"{section}.{name}: no other valid value tried")
+
+
+def _other_values(value: object, annotation: object) -> list[object]:
+    """Values other than ``value`` to try, in order: doubled, then halved; for an empty tuple
+    of choices (``markers.models``), 1 to 4 of a choice other than the first (the default)."""
+    if isinstance(value, tuple) and not value:
+        element = typing.get_args(annotation)[0]
+        choice = typing.get_args(element)[-1]
+        return [[choice] * k for k in range(1, 5)]
+    return [_another_value(value, annotation, factor) for factor in (2.0, 0.5)]
+
+
+def _differences(a: RunConfig, b: RunConfig) -> set[str]:
+    """The fields (``section.field``, or ``field`` at the top) in which two configs differ."""
+    out = set()
+    for top in dataclasses.fields(a):
+        x, y = getattr(a, top.name), getattr(b, top.name)
+        if dataclasses.is_dataclass(x):
+            out |= {f"{top.name}.{f.name}" for f in dataclasses.fields(x)
+                    if getattr(x, f.name) != getattr(y, f.name)}
+        elif x != y:
+            out.add(top.name)
+    return out
 
 
 def _another_value(value: object, annotation: object, factor: float) -> object:
