@@ -5,20 +5,26 @@ Per simulation step of length dt (the last one shortened so that the path ends e
 1. the commanded wheel speeds u come from the current spline at s (flatness, constant speed v);
 2. the true robot moves with u + w, w ~ N(0, V/h) held over the step of length h (an exact arc);
 3. the EKF predicts with u (the OG planner's filter with V = 0 unless configured otherwise);
-4. the markers measure squared distances with noise N(0, R/h); the EKF updates;
+4. each marker is measured by its sensor model (:mod:`sensectl.core.sensors`; the paper's
+   squared distance by default) with noise N(0, R/h); the EKF updates;
 5. s advances by the timing law ds/dt = v / |gamma'(s)| (midpoint rule);
-6. every planner period the control points move one step of the task law (``planners.law_step``),
-   until less than ``FINAL_PLAN_FRACTION`` of the budget is left (the plan is then final); with
-   ``[planner] replan = false`` never (the pre-planned path is executed open loop on the plan).
+6. every planner period the control points move one step of the task law
+   (:func:`sensectl.planners.law_step`), until less than ``FINAL_PLAN_FRACTION`` of the budget
+   is left (the plan is then final); with ``[planner] replan = false`` never (the pre-planned
+   path is executed open loop on the plan).
 
 Items 1-5 are one compiled call, :func:`sensectl.core.loop_step.step`. The loop's state between
 two steps is a :class:`LoopState`; :func:`advance` takes one and returns the next; the
 :class:`~sensectl.runlog.RunLog` records the rows.
 
-Before the robot moves, the planner iterates the law from q_hat(t0) (pre-planning,
-``planners.preplan``). Besides the filter's own covariance, two covariances are propagated on the
-same linearisation: the *consistent* one (optimal gain, true V) and the *actual* one (the
-filter's gains, true V).
+Before the robot moves, the path is pre-planned from q_hat(t0)
+(:func:`sensectl.preplanning.preplan`: by default the planner's own measure maximised by the NLP
+of :mod:`sensectl.preplanning.nlp`; with ``[planner] preplan = "law"``, as the NLP's fallback
+and for the random planner, the law's updates at s = 0 of :mod:`sensectl.preplanning.law`);
+with ``[planner] optimum_starts`` the offline optimum of :mod:`sensectl.preplanning.optimum`
+bounds it. Besides the filter's own covariance, two covariances are propagated on the same
+linearisation: the *consistent* one (optimal gain, true V) and the *actual* one (the filter's
+gains, true V).
 
 Random streams derive from ``SeedSequence(entropy=config.seed, spawn_key=(seed, purpose))``:
 purpose 0 the initial random path, 1 the actuation noise, 2 the measurement noise, 3 the
