@@ -28,11 +28,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numba
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+import sensectl  # noqa: E402, F401 - first: pins the numeric environment before numpy loads
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
 
 from sensectl import simulate  # noqa: E402
 from sensectl.config import RunConfig  # noqa: E402

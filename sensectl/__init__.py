@@ -1,15 +1,18 @@
 """sensectl: optimal active sensing with process and measurement noise (ICRA 2018).
 
-Importing the package decides, before any of its modules imports numba, where numba keeps the
-compiled kernels (``docs/architecture.md``, "Where the compiled kernels are cached"): the
-folder ``NUMBA_CACHE_DIR`` names when the user sets it, else a per-user cache folder keyed by
-the sensectl version and the content of the compiled code (:func:`default_jit_cache_dir`),
-never the installed package, so that
-installs, upgrades and uninstalls leave nothing behind. The choice is exported as
-``NUMBA_CACHE_DIR``, so every process of a sweep (fork server, pool workers, local Dask
-workers) inherits the same folder. When the folder cannot be written, the kernels are compiled
-into a temporary folder that lives as long as this process (each command compiles them
-again) and one warning says so (:data:`JIT_CACHE_PROBLEM`).
+Importing the package first pins the numeric environment (:func:`sensectl.numeric_env.pin`:
+the compiled kernels' target, OpenBLAS's core type, numpy's SIMD level, so that every x86-64
+CPU with AVX2 and FMA computes the same bits), before numpy or numba load. It then decides,
+before any of its modules imports numba, where numba keeps the compiled kernels
+(``docs/architecture.md``, "Where the compiled kernels are cached"): the folder
+``NUMBA_CACHE_DIR`` names when the user sets it, else a per-user cache folder keyed by the
+sensectl version, the content of the compiled code and its target
+(:func:`default_jit_cache_dir`), never the installed package, so that installs, upgrades and
+uninstalls leave nothing behind. The choice is exported as ``NUMBA_CACHE_DIR``, so every
+process of a sweep (fork server, pool workers, local Dask workers) inherits the same folder.
+When the folder cannot be written, the kernels are compiled into a temporary folder that lives
+as long as this process (each command compiles them again) and one warning says so
+(:data:`JIT_CACHE_PROBLEM`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
+
+from sensectl import numeric_env
 
 __version__ = "0.1.0"
 
@@ -36,15 +41,19 @@ COMPILED_SOURCES = ("core/**/*.py", "recording/simplify.py")
 
 
 def compiled_sources_digest(package: Path | None = None) -> str:
-    """SHA-256 (first 12 hex digits) of every :data:`COMPILED_SOURCES` file's path and content.
+    """SHA-256 (first 12 hex digits) of every :data:`COMPILED_SOURCES` file's path and content,
+    and of the compile target (``NUMBA_CPU_NAME`` and ``NUMBA_CPU_FEATURES`` as set).
 
     numba invalidates a compiled function's cached code when *its own* file changes, not when a
     function it calls, in another file, does: an upgrade that changed only a callee would load
-    the caller's stale code (and its numbers). A cache folder per digest cannot.
+    the caller's stale code (and its numbers). A cache folder per digest cannot. The target is
+    part of the key so that a pinned and a native build never share a folder.
     """
     root = Path(__file__).parent if package is None else Path(package)
     files = sorted({f for pattern in COMPILED_SOURCES for f in root.glob(pattern)})
     digest = hashlib.sha256()
+    for variable in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES"):
+        digest.update(f"{variable}={os.environ.get(variable, '<host>')}\0".encode())
     for path in files:
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(b"\0")
@@ -106,6 +115,8 @@ def _choose_jit_cache() -> tuple[Path, str | None]:
     return chosen, problem
 
 
+#: The numeric-environment variables this import set (those the user had set are kept).
+NUMERIC_PINS = numeric_env.pin()
 JIT_CACHE_DIR, JIT_CACHE_PROBLEM = _choose_jit_cache()
 if JIT_CACHE_PROBLEM is not None:
     # Unconfigured, logging prints the bare line on stderr; this process's children inherit a

@@ -36,6 +36,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sensectl.numeric_env import fingerprint
+from sensectl.runresult import NUMERIC_ENVIRONMENT
+
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
 SUMMARY = "summary.parquet"
@@ -480,6 +483,7 @@ def build_manifest(
         "host": host_info(),
         "git": git_info(),
         "packages": package_versions(),
+        NUMERIC_ENVIRONMENT: fingerprint(),
         "scenario": scenario,
         "history": history,
     }
@@ -495,7 +499,8 @@ def write_manifest(root: Path, manifest: dict[str, Any]) -> None:
 
 def summary_frame(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
     """Rows of ``summary.json`` files as one table sorted by (point,) planner, seed."""
-    frame = pd.DataFrame(list(rows))
+    frame = pd.DataFrame([{k: v for k, v in row.items() if k != NUMERIC_ENVIRONMENT}
+                          for row in rows])
     if frame.empty:
         return frame
     keys = [c for c in SORT_COLUMNS if c in frame.columns]

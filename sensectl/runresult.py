@@ -89,6 +89,12 @@ PLAN_TAIL: tuple[str, ...] = (
     "energy_left",
 )
 
+#: The summary column naming the numeric environment a run was computed in (the ``id`` of
+#: :func:`sensectl.numeric_env.fingerprint`, stamped by the worker that ran it).
+NUMERIC_ENV = "numeric_env"
+#: The ``summary.json`` (and manifest) key of the whole fingerprint (not a table column).
+NUMERIC_ENVIRONMENT = "numeric_environment"
+
 #: Columns that measure time: excluded from "identical results" comparisons.
 TIMING_COLUMNS: tuple[str, ...] = ("wall_s", "ms_per_iteration")
 

@@ -40,10 +40,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sensectl import results
+from sensectl import numeric_env, results
 from sensectl.report import ablation, figures, latex, paper_fit, render, stats
 from sensectl.report.blocks import Block
-from sensectl.runresult import SUMMARY_COLUMNS
+from sensectl.runresult import NUMERIC_ENV, NUMERIC_ENVIRONMENT, SUMMARY_COLUMNS
 
 __all__ = ["FORMATS", "FigureOptions", "ReportError", "ReportOutput", "build_report"]
 
@@ -461,6 +461,11 @@ def _load(root: Path) -> tuple[results.Results, tuple[str, ...]]:
         raise ReportError(f"summary in {root} lacks columns {', '.join(missing)}")
     if (res.summary["status"].astype(str) == DAMAGED).all():
         raise ReportError(f"every run in {root} is damaged: {notes[-1]}")
+    environments = numeric_environments(res)
+    if len(environments) > 1:
+        notes = (*notes, f"{root} mixes {len(environments)} numeric environments "
+                 f"({', '.join(f'{n} run(s) in {i}' for i, n, _ in environments)}): their runs "
+                 "may differ in the last digits (the report's first paragraph says how)")
     return res, notes
 
 
@@ -528,7 +533,32 @@ def analyse(res: results.Results, work: Path, seed: int = 0,
                              counts=_counts(summary, keys), not_ok=not_ok,
                              sections=tuple(final), stats=table, trends=trends,
                              ablation=ablation.ablation_table(ok_runs), paper_fit=fit,
-                             paper_fit_figures=fit_figures, endpoint_study=endpoints)
+                             paper_fit_figures=fit_figures, endpoint_study=endpoints,
+                             environments=numeric_environments(res))
+
+
+def numeric_environments(res: results.Results) -> tuple[tuple[str, int, str], ...]:
+    """The runs' numeric environments: (id, runs, description), most runs first.
+
+    The description is read from the ``summary.json`` of one run per environment (its
+    ``numeric_environment``, :func:`sensectl.numeric_env.describe`).
+    """
+    summary = res.summary
+    if NUMERIC_ENV not in summary.columns:
+        return ()
+    ids = summary[NUMERIC_ENV].dropna().astype(str)
+    out = []
+    for env_id, runs in ids.value_counts(sort=False).sort_index().items():
+        row = summary.loc[ids.index[ids == env_id][0]]
+        point = str(row["point"]) if "point" in summary.columns else None
+        path = res.run_path(str(row["planner"]), int(row["seed"]), point) / results.RUN_SUMMARY
+        try:
+            doc = json.loads(path.read_text()).get(NUMERIC_ENVIRONMENT)
+        except (OSError, ValueError, AttributeError):
+            doc = None
+        text = numeric_env.describe(doc) if isinstance(doc, dict) else str(env_id)
+        out.append((str(env_id), int(runs), text))
+    return tuple(sorted(out, key=lambda e: -e[1]))
 
 
 def _paper_fit(

@@ -17,7 +17,7 @@ import html
 import json
 import math
 import re
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -92,6 +92,9 @@ class ReportData:
     paper_fit: pd.DataFrame = field(default_factory=pd.DataFrame)
     paper_fit_figures: tuple[FigureRef, ...] = field(default=())
     endpoint_study: pd.DataFrame = field(default_factory=pd.DataFrame)
+    #: The numeric environments the runs were computed in: (id, runs, description), most
+    #: runs first (``numeric_env`` of each summary row; empty for a folder that predates it).
+    environments: tuple[tuple[str, int, str], ...] = field(default=())
 
     @property
     def has_grid(self) -> bool:
@@ -406,6 +409,17 @@ def _provenance(data: ReportData) -> str:
     return ("Results: " + ", ".join(parts) + ".") if parts else ""
 
 
+def environments_sentence(environments: Sequence[tuple[str, int, str]]) -> str:
+    """What the runs' numeric environments say about their digits (one or several)."""
+    if len(environments) == 1:
+        return (f"Numeric environment: every run was computed in {environments[0][2]} "
+                "(the same bits on every CPU with that fingerprint).")
+    listed = "; ".join(f"{runs} run(s) in {text}" for _, runs, text in environments)
+    return (f"This folder mixes {len(environments)} numeric environments ({listed}): runs "
+            "computed in different ones may differ in the last digits (a mixed cluster, or a "
+            "resume after an upgrade); the statistics are comparable, bit-identity is not.")
+
+
 def _conventions() -> list[Block]:
     return [
         Heading("How to read the statistics", 2),
@@ -590,6 +604,8 @@ def document(data: ReportData) -> list[Block]:
                             + (f" Swept parameters: {', '.join(data.grid_params)}."
                                if data.grid_params else "")))
     blocks.append(Paragraph(_provenance(data)))
+    if data.environments:
+        blocks.append(Paragraph(environments_sentence(data.environments)))
     blocks.append(Heading("Runs", 2))
     blocks.append(_frame_table(data.counts, "runs per status"))
     if data.not_ok.empty:
@@ -820,6 +836,8 @@ def to_json(data: ReportData, paths: Mapping[str, Any] | None = None) -> dict[st
             "alpha": ALPHA,
         },
         "manifest": data.manifest,
+        "numeric_environments": [{"id": i, "runs": n, "description": text}
+                                 for i, n, text in data.environments],
     }
     if paths is not None:
         out["files"] = dict(paths)

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sensectl import results
+from sensectl import numeric_env, results
+from sensectl.runresult import NUMERIC_ENVIRONMENT
 from sensectl.sweep.engine import ExecutionReport, Progress, SilentProgress, execute
 from sensectl.sweep.executors import CONNECT_TIMEOUT, Executor, ExecutorKind, make_executor
 from sensectl.sweep.faults import SweepStopped, os_error_fact, write_fault
@@ -139,6 +140,8 @@ def run_sweep(
                                     f"{os_error_fact(exc)}") from exc
         stack.callback(lock.release)
         previous = check_folder(root, digest, layout, force=request.force)
+        if previous is not None:
+            note_other_environment(root, previous, progress)
         remove_stale_temporaries(root)
         manifest = results.build_manifest(
             digest=digest,
@@ -194,6 +197,21 @@ def run_sweep(
                                write_fault(exc), report.total, report.total,
                                root / results.MANIFEST) from exc
     return SweepOutcome(root=root, report=report, summary=summary, tasks=tasks)
+
+
+def note_other_environment(root: Path, previous: dict[str, Any], progress: Progress) -> None:
+    """Warn in one line when the folder's runs so far were computed in another numeric
+    environment (``manifest.json``'s fingerprint) than this process's: they are kept, and the
+    runs added now may differ from them in the last digits (``sensectl report`` lists the
+    folder's environments)."""
+    old = previous.get(NUMERIC_ENVIRONMENT)
+    new = numeric_env.fingerprint()
+    if isinstance(old, dict) and old.get("id") == new["id"]:
+        return
+    what = (f"another numeric environment ({numeric_env.difference(old, new)})"
+            if isinstance(old, dict) else "an unrecorded numeric environment (an older sensectl)")
+    progress.note(f"warning: {root} holds runs computed in {what}: they are kept; the runs "
+                  "added now may differ from them in the last digits")
 
 
 def recorded_seeds(scenario: Scenario, request: SweepRequest) -> tuple[str, frozenset[int]]:

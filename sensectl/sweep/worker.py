@@ -17,8 +17,9 @@ import signal
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
-from sensectl.runresult import RunResult
+from sensectl.runresult import NUMERIC_ENV, NUMERIC_ENVIRONMENT, RunResult
 from sensectl.sweep.tasks import Outcome, Recorded, Task, failure_row
 
 
@@ -33,12 +34,26 @@ def run_task(task: Task) -> Outcome:
     """
     start = time.perf_counter()
     single_threaded_blas()
+    outcome: RunResult | dict[str, Any]
     try:
         from sensectl.simulate import run
 
-        return run(task.config, task.planner, task.seed)
+        outcome = run(task.config, task.planner, task.seed)
     except Exception as exc:  # noqa: BLE001 - a run's failure must never fail the sweep
-        return failure_row(task, f"{type(exc).__name__}: {exc}", time.perf_counter() - start)
+        outcome = failure_row(task, f"{type(exc).__name__}: {exc}", time.perf_counter() - start)
+    stamp(outcome.summary if isinstance(outcome, RunResult) else outcome)
+    return outcome
+
+
+def stamp(row: dict[str, Any]) -> None:
+    """Add this worker's numeric environment to a summary row: its ``id`` as the column
+    ``numeric_env`` (the summary table's) and the whole fingerprint as ``numeric_environment``
+    (``summary.json`` only; :func:`sensectl.numeric_env.fingerprint`)."""
+    from sensectl.numeric_env import fingerprint
+
+    doc = fingerprint()
+    row[NUMERIC_ENV] = doc["id"]
+    row[NUMERIC_ENVIRONMENT] = dict(doc)
 
 
 @functools.cache

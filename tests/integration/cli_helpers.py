@@ -17,6 +17,7 @@ import pytest
 import tomli_w
 from typer.testing import CliRunner
 
+import sensectl
 from sensectl import results
 from sensectl.cli import app
 from sensectl.runresult import TIMING_COLUMNS
@@ -86,22 +87,28 @@ class DaskCluster:
     each) as subprocesses on 127.0.0.1, on a fixed port; their output goes to ``log``.
 
     ``worker_env`` is added to the workers' environment (e.g. an empty ``NUMBA_CACHE_DIR``: a
-    worker on a machine without the compiled-kernel cache).
+    worker on a machine without the compiled-kernel cache). ``pin_by_preload`` starts the
+    workers as the README says, from an environment without the numeric pins that this test
+    process inherited from sensectl, with ``--preload-nanny sensectl`` to set them.
     """
 
-    def __init__(self, log: Path, *, worker_env: dict[str, str] | None = None) -> None:
+    def __init__(self, log: Path, *, worker_env: dict[str, str] | None = None,
+                 pin_by_preload: bool = False) -> None:
         self.port = free_port()
         self.address = f"tcp://127.0.0.1:{self.port}"
         self.log = log
         self.worker_env = worker_env or {}
+        self.pin_by_preload = pin_by_preload
         self.scheduler: subprocess.Popen[bytes] | None = None
         self.workers: list[subprocess.Popen[bytes]] = []
 
-    def _start(self, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+    def _start(self, *args: str, env: dict[str, str] | None = None,
+               unset: tuple[str, ...] = ()) -> subprocess.Popen[bytes]:
+        base = {k: v for k, v in os.environ.items() if k not in unset}
         with open(self.log, "ab") as log:
             return subprocess.Popen([str(Path(sys.executable).parent / "dask"), *args],
                                     stdout=log, stderr=log, start_new_session=True,
-                                    env={**os.environ, **(env or {})})
+                                    env={**base, **(env or {})})
 
     def start(self, workers: int = 1) -> None:
         self.scheduler = self._start("scheduler", "--host", "127.0.0.1", "--port",
@@ -111,9 +118,11 @@ class DaskCluster:
 
     def start_worker(self) -> None:
         # the worker imports the tests' modules by name, as the sweep's own workers do
+        preload = ("--preload-nanny", "sensectl") if self.pin_by_preload else ()
+        unset = tuple(sensectl.NUMERIC_PINS) if self.pin_by_preload else ()
         self.workers.append(self._start(
             "worker", self.address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
-            "--no-dashboard", env=self.worker_env))
+            "--no-dashboard", *preload, env=self.worker_env, unset=unset))
 
     @staticmethod
     def _kill(process: subprocess.Popen[bytes] | None) -> None:

@@ -6,11 +6,14 @@ the fourth digit. So a change that is meant to leave the numbers alone (a split 
 argument, a new layer) is checked here bit for bit, on every non-timing summary column of the
 three planners.
 
-Bit-identity holds for one numerical environment: the versions of numpy, scipy (its LAPACK),
-numba and llvmlite (the compiled code) recorded beside the digits. In any other environment the
-same runs differ by rounding, amplified by the loop; there they are compared with
-:data:`RTOL_OTHER_ENVIRONMENT`, a bound on that amplification (seen: 2.5e-4 between two
-machines), not on a change of the method.
+Bit-identity holds for one numeric environment (``sensectl.numeric_env.fingerprint``: the
+compiled code's target, the BLAS core type, numpy's SIMD level, the C library, the versions of
+numpy, scipy, numba and llvmlite), recorded beside the digits by its ``id``. sensectl pins that
+environment on every x86-64 CPU with AVX2 and FMA (Intel since Haswell, AMD since Zen), so there
+the comparison is bit for bit whatever the CPU's vendor. In any other environment (other
+package versions, another architecture, a pin the user overrode) the same runs differ by
+rounding, amplified by the loop; there they are compared with :data:`RTOL_OTHER_ENVIRONMENT`, a
+bound on that amplification (seen: 2.5e-4 between two machines), not on a change of the method.
 
 A change that *is* meant to move the numbers regenerates the file with
 ``python tests/integration/test_table1_digits.py`` and says so in its commit.
@@ -21,13 +24,12 @@ from __future__ import annotations
 import json
 import math
 import sys
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from sensectl import simulate
+from sensectl import numeric_env, simulate
 from sensectl.runresult import TIMING_COLUMNS
 from sensectl.scenario import load_scenario
 
@@ -35,13 +37,13 @@ ROOT = Path(__file__).resolve().parents[2]
 DIGITS = ROOT / "tests" / "data" / "table1_seed0_digits.json"
 SCENARIO = ROOT / "scenarios" / "table1.toml"
 PLANNERS = ("cre", "og", "random")
-ENVIRONMENT_PACKAGES = ("numpy", "scipy", "numba", "llvmlite")
 #: Relative tolerance in another numerical environment: rounding amplified by the closed loop.
 RTOL_OTHER_ENVIRONMENT = 1e-2
 
 
-def _environment() -> dict[str, str]:
-    return {name: metadata.version(name) for name in ENVIRONMENT_PACKAGES}
+def _environment() -> dict[str, object]:
+    """This process's numeric environment, without the entries that do not key it."""
+    return {k: v for k, v in numeric_env.fingerprint().items() if k not in ("cpu", "host")}
 
 
 def _summaries() -> dict[str, dict[str, Any]]:
@@ -88,7 +90,7 @@ def test_table1_seed0_summary_is_unchanged(
     expected = {k: _decode(v) for k, v in stored["runs"][planner].items()}
     got = computed[planner]
     assert set(got) == set(expected), "the summary's columns changed"
-    same_environment = stored["environment"] == _environment()
+    same_environment = stored["environment"]["id"] == _environment()["id"]
     for key, want in expected.items():
         have = got[key]
         if isinstance(want, float) and math.isnan(want):

@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[2] / "sensectl"
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("core", ("sensectl.core",)),
     ("models", ("sensectl.config", "sensectl.runresult", "sensectl.initial_paths",
-                "sensectl.planners", "sensectl.preplanning")),
+                "sensectl.planners", "sensectl.preplanning", "sensectl.numeric_env")),
     ("simulation", ("sensectl.simulate", "sensectl.runlog")),
     ("orchestration", ("sensectl.scenario", "sensectl.scenario_errors",
                        "sensectl.scenario_sections", "sensectl.scenario_grid",
