@@ -32,9 +32,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import sensectl  # noqa: E402, F401 - first: pins the numeric environment before numpy loads
+
+# isort: split
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
+# isort: split
 from sensectl import simulate  # noqa: E402
 from sensectl.config import RunConfig  # noqa: E402
 from sensectl.core import information, kernels, sensors  # noqa: E402
