@@ -13,9 +13,6 @@ from typing import Literal
 #: The planners a scenario may name (the registry ``planners.PLANNERS`` has the same keys; kept
 #: here so that validating a scenario does not import the compiled planners).
 PLANNER_NAMES = ("cre", "cg", "og", "random")
-#: The sensor models a marker may have (``sensectl.core.sensors.NAMES``, kept here so that
-#: validating a scenario does not import the compiled core; a test keeps the two equal).
-SENSOR_MODELS = ("squared_range", "range", "bearing", "relative_bearing")
 #: The paper's three, what a scenario runs when it names none.
 DEFAULT_PLANNERS = ("cre", "og", "random")
 #: Which runs of a command write recordings (``[simulation] record``, ``--record``) when the

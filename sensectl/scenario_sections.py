@@ -7,8 +7,9 @@ are rejected), each field defaulting to the :mod:`sensectl.config` dataclass def
 the ``RunConfig`` dataclasses of the same names. Units are SI, angles in radians, time in
 seconds; state order (x, y, theta), input order (omega_R, omega_L); R and V are
 continuous-time intensities (``docs/method.md``, "Noise conventions"). Layering: this module
-imports :mod:`sensectl.config` and :mod:`sensectl.scenario_errors` (and pydantic), nothing
-else from sensectl.
+imports :mod:`sensectl.config` and :mod:`sensectl.scenario_errors` (and pydantic); the sensor
+registry (:data:`sensectl.core.sensors.MODELS`, which loads the compiled core) only when a
+scenario names a sensor model or the schema is printed, so validating a scenario stays light.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import math
 from typing import Annotated, Any, Literal, Self, TypeVar, cast
 
 from pydantic import (
+    AfterValidator,
     AllowInfNan,
     BaseModel,
     BeforeValidator,
@@ -40,6 +42,32 @@ from sensectl.config import (
     parse_record,
 )
 from sensectl.scenario_errors import Loc, _num, _rules_error
+
+
+def _sensor_model(value: str) -> str:
+    """A sensor model's name: one of the registry's (:data:`sensectl.core.sensors.NAMES`)."""
+    from sensectl.core.sensors import NAMES  # the registry, loaded when a model is named
+
+    if value not in NAMES:
+        *head, last = (repr(n) for n in NAMES)
+        raise PydanticCustomError("literal_error", "Input should be {expected}",
+                                  {"expected": f"{', '.join(head)} or {last}" if head else last})
+    return value
+
+
+def _sensor_models_schema(schema: dict[str, Any]) -> None:
+    """The schema of a sensor-model field: the registry's names as its ``enum``, and each
+    model's noise units in its description (read when the schema is printed)."""
+    from sensectl.core.sensors import MODELS
+
+    target = schema.get("items", schema) if schema.get("type") == "array" else schema
+    target["enum"] = [m.NAME for m in MODELS]
+    units = ", ".join(f"'{m.NAME}' (R in {m.NOISE_UNITS})" for m in MODELS)
+    schema["description"] = f"{schema.get('description', '')} Models: {units}.".strip()
+
+
+#: A sensor model's name, validated against the registry.
+SensorModel = Annotated[str, Strict(), AfterValidator(_sensor_model)]
 
 #: Two markers closer than this [m] coincide: their rows of H would be (numerically) equal.
 MARKER_MIN_DISTANCE = 1e-9
@@ -117,15 +145,17 @@ class MarkersSection(BaseModel):
         default=_DEFAULTS.sensing.markers,
         description="Marker positions [[x, y], ...] [m]; at least one, no two coinciding. The "
                     "paper puts two at (0, +d) and (0, -d) without giving d; d = 1 m assumed.")
-    model: Literal["squared_range", "range", "bearing", "relative_bearing"] = Field(
+    model: SensorModel = Field(
         default="squared_range",
-        description="Sensor model of every marker: 'squared_range' (the paper's, eq. 20; R in "
-                    "m^4 s), 'range' (m^2 s), 'bearing' (world-frame azimuth, rad^2 s) or "
-                    "'relative_bearing' (azimuth in the robot's frame, rad^2 s).")
-    models: tuple[Literal["squared_range", "range", "bearing", "relative_bearing"], ...] = Field(
+        description="Sensor model of every marker (sensectl.core.sensors): 'squared_range' is "
+                    "the paper's (eq. 20), 'bearing' the world-frame azimuth, "
+                    "'relative_bearing' the azimuth in the robot's frame.",
+        json_schema_extra=_sensor_models_schema)
+    models: tuple[SensorModel, ...] = Field(
         default=(),
         description="Per-marker sensor models, one per position (mixed suites); empty: every "
-                    "marker has `model`.")
+                    "marker has `model`.",
+        json_schema_extra=_sensor_models_schema)
     noise: Annotated[tuple[PositiveReal, ...], Field(min_length=1)] = Field(
         default=_DEFAULTS.sensing.measurement_noise,
         description="Diagonal of R before scaling, one intensity per marker (> 0), in its "

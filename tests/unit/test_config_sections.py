@@ -16,6 +16,7 @@ import typing
 import pytest
 
 from sensectl.config import RunConfig
+from sensectl.core import sensors
 from sensectl.scenario import (
     _SECTIONS,
     CONFIG_SECTIONS,
@@ -23,6 +24,10 @@ from sensectl.scenario import (
     ScenarioError,
     parse_scenario,
 )
+from sensectl.scenario_sections import SensorModel
+
+#: The sensor registry's model names (what a sensor-model field accepts).
+SENSOR_NAMES: tuple[str, ...] = sensors.NAMES
 
 
 @pytest.mark.parametrize("section", sorted(CONFIG_SECTIONS))
@@ -113,9 +118,17 @@ def _other_values(value: object, annotation: object) -> list[object]:
     of choices (``markers.models``), 1 to 4 of a choice other than the first (the default)."""
     if isinstance(value, tuple) and not value:
         element = typing.get_args(annotation)[0]
-        choice = typing.get_args(element)[-1]
+        choice = _choices(element)[-1]
         return [[choice] * k for k in range(1, 5)]
     return [_another_value(value, annotation, factor) for factor in (2.0, 0.5)]
+
+
+def _choices(annotation: object) -> tuple[object, ...]:
+    """The options of a Literal, or the registry's names for a sensor model (a string that the
+    sensor registry validates)."""
+    if annotation is SensorModel:
+        return SENSOR_NAMES
+    return typing.get_args(annotation)
 
 
 def _differences(a: RunConfig, b: RunConfig) -> set[str]:
@@ -142,6 +155,8 @@ def _another_value(value: object, annotation: object, factor: float) -> object:
         return value * factor if value else 0.25
     if isinstance(value, tuple):
         return [_another_value(v, None, factor) for v in value]
+    if isinstance(value, str) and value in SENSOR_NAMES:  # a sensor model: another one
+        return next(c for c in SENSOR_NAMES if c != value)
     if isinstance(value, str) and typing.get_args(annotation):  # a Literal: another option
         return next(c for c in typing.get_args(annotation) if c != value)
     if isinstance(value, str):  # a free-form choice (simulation.record)
@@ -163,7 +178,25 @@ def test_the_planner_registry_is_what_scenarios_accept() -> None:
 
 
 def test_the_sensor_models_are_what_scenarios_accept() -> None:
-    from sensectl.config import SENSOR_MODELS
-    from sensectl.core.sensors import NAMES
+    """The registry is the one list: the schema offers its names (with their units), a
+    scenario may name each of them, and any other name is refused naming them all."""
+    import pydantic
 
-    assert NAMES == SENSOR_MODELS
+    from sensectl.core.sensors import MODELS, NAMES
+    from sensectl.scenario_sections import MarkersSection
+
+    schema = MarkersSection.model_json_schema()["properties"]
+    assert schema["model"]["enum"] == list(NAMES)
+    assert schema["models"]["items"]["enum"] == list(NAMES)
+    assert all(f"'{m.NAME}' (R in {m.NOISE_UNITS})" in schema["model"]["description"]
+               for m in MODELS)
+    for name in NAMES:
+        assert MarkersSection(model=name).model == name
+    try:
+        MarkersSection(model="sonar")
+    except pydantic.ValidationError as exc:
+        (error,) = exc.errors()
+        assert error["type"] == "literal_error"
+        assert all(repr(name) in error["msg"] for name in NAMES)
+    else:
+        raise AssertionError("an unknown sensor model was accepted")

@@ -560,10 +560,12 @@ def test_every_field_has_a_description() -> None:
 
 
 #: What each scenario module imports from sensectl (as its docstring says): config, and the
-#: scenario modules below it; nothing else.
+#: scenario modules below it; the sections also the sensor registry (inside the validator of a
+#: sensor-model field, so a scenario that names none does not load the compiled core).
 SCENARIO_IMPORTS = {
     "sensectl.scenario_errors": set(),
-    "sensectl.scenario_sections": {"sensectl.config", "sensectl.scenario_errors"},
+    "sensectl.scenario_sections": {"sensectl.config", "sensectl.scenario_errors",
+                                   "sensectl.core.sensors"},
     "sensectl.scenario_grid": {"sensectl.scenario_errors", "sensectl.scenario_sections"},
     "sensectl.scenario": {"sensectl.config", "sensectl.scenario_errors",
                           "sensectl.scenario_sections", "sensectl.scenario_grid"},

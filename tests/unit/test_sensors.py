@@ -77,6 +77,33 @@ def test_compiled_row_equals_the_reference_and_its_derivatives(model: str) -> No
                 np.testing.assert_allclose(dcol, dH[:, k], rtol=RTOL_FD, atol=RTOL_FD)
 
 
+@pytest.mark.parametrize("model", MODELS)
+def test_each_declared_flag_matches_what_the_model_computes(model: str) -> None:
+    """A model module declares its flags (``ANGLE``, ``DEPENDS_ON_HEADING``,
+    ``SINGULAR_AT_MARKER``); the kernels read them through the registry. Each must be true of
+    the rows the module computes, and the compiled flags must be the declared ones."""
+    code = MODELS.index(model)
+    module = sensors.MODELS[code]
+    assert module.NAME == model and sensors.NAMES[code] == model
+    assert sensors.is_angle(code) == module.ANGLE == sensors.ANGLES[code]
+    assert sensors.depends_on_heading(code) == module.DEPENDS_ON_HEADING == sensors.HEADING[code]
+    assert sensors.singular_at_marker(code) == module.SINGULAR_AT_MARKER
+    marker = MARKERS[0]
+    # an angle jumps by 2 pi across its branch cut (the marker due west of the robot)
+    east = marker + np.array([1.0, 0.0])
+    above, below = (_row(code, np.array([*east[:1], east[1] + d, 0.0]), marker)[1]
+                    for d in (1e-9, -1e-9))
+    assert (abs(above - below) > math.pi) == module.ANGLE
+    # the heading: H_theta is non-zero somewhere iff the model depends on it
+    heading = [abs(_row(code, q, m)[4]) for q in _poses() for m in MARKERS]
+    assert (max(heading) > 0.0) == module.DEPENDS_ON_HEADING
+    # singular at the marker: undefined there, and H or dH/dq unbounded as the robot nears it
+    at = np.array([marker[0], marker[1], 0.3])
+    near = _row(code, at + np.array([1e-4, 0.0, 0.0]), marker)  # above any floor of the row
+    assert (not _row(code, at, marker)[0]) == module.SINGULAR_AT_MARKER
+    assert (max(abs(v) for v in near[2:]) > 1e3) == module.SINGULAR_AT_MARKER
+
+
 def test_ranges_and_bearings_are_singular_at_the_marker() -> None:
     q = np.array([0.0, 1.0, 0.3])
     for model in ("range", "bearing", "relative_bearing"):

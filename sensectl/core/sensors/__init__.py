@@ -43,7 +43,12 @@ ANGLES: tuple[bool, ...] = tuple(m.ANGLE for m in MODELS)
 NOISE_UNITS: tuple[str, ...] = tuple(m.NOISE_UNITS for m in MODELS)
 #: Whether each code's measurement is singular at the marker (ranges, bearings).
 SINGULAR: tuple[bool, ...] = tuple(m.SINGULAR_AT_MARKER for m in MODELS)
-SQUARED_RANGE, RANGE, BEARING, RELATIVE_BEARING = range(4)
+#: Whether each code's measurement depends on the heading theta.
+HEADING: tuple[bool, ...] = tuple(m.DEPENDS_ON_HEADING for m in MODELS)
+#: The codes, as the compiled dispatch :func:`measurement_row` names them.
+SQUARED_RANGE, RANGE, BEARING, RELATIVE_BEARING = tuple(
+    MODELS.index(m) for m in (squared_range, range_, bearing, relative_bearing)
+)
 
 
 def codes(names: Sequence[str]) -> IntArray:
@@ -66,10 +71,10 @@ def measurement_row(code: int, x: float, y: float, theta: float, mx: float, my: 
 
 @jit_inline
 def depends_on_heading(code: int) -> bool:
-    """Whether model ``code``'s measurement depends on theta: then H_theta may be non-zero and
-    I is not confined to the position block; otherwise theta may be given any value, and
-    H_theta = 0 with dH/dtheta = 0 (every model but the relative bearing)."""
-    return code == RELATIVE_BEARING
+    """Whether model ``code``'s measurement depends on theta (its module's
+    ``DEPENDS_ON_HEADING``): then H_theta may be non-zero and I is not confined to the position
+    block; otherwise theta may be given any value, and H_theta = 0 with dH/dtheta = 0."""
+    return HEADING[code]
 
 
 def singular_at_marker(code: int) -> bool:
@@ -93,8 +98,9 @@ def singular_markers(markers: FloatArray, models: IntArray) -> FloatArray:
 
 @jit_inline
 def is_angle(code: int) -> bool:
-    """Whether model ``code`` measures an angle."""
-    return code == BEARING or code == RELATIVE_BEARING
+    """Whether model ``code`` measures an angle (its module's ``ANGLE``: the innovation is
+    wrapped)."""
+    return ANGLES[code]
 
 
 #: How :func:`information` assembles I: every pair of markers (any R^-1), one rank-one term per

@@ -21,6 +21,7 @@ NAME = "bearing"
 ANGLE = True
 NOISE_UNITS = "rad^2 s"
 SINGULAR_AT_MARKER = True  # H grows as 1/r
+DEPENDS_ON_HEADING = False  # the world-frame azimuth: the position only
 
 
 @jit_inline

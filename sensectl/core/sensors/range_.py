@@ -20,6 +20,7 @@ NAME = "range"
 ANGLE = False
 NOISE_UNITS = "m^2 s"
 SINGULAR_AT_MARKER = True  # the direction (p - m)/r is undefined at r = 0
+DEPENDS_ON_HEADING = False  # h depends on the position only
 #: Closer than this [m] to a marker the range's Jacobian is undefined.
 RANGE_FLOOR = 1e-6
 

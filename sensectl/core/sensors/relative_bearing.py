@@ -23,6 +23,7 @@ NAME = "relative_bearing"
 ANGLE = True
 NOISE_UNITS = "rad^2 s"
 SINGULAR_AT_MARKER = True  # H grows as 1/r
+DEPENDS_ON_HEADING = True  # h = azimuth - theta: H_theta = -1
 
 
 @jit_inline

@@ -3,9 +3,11 @@
 A model is one module of :mod:`sensectl.core.sensors` with
 
 * ``NAME`` (the name scenario files use), ``ANGLE`` (its innovation is wrapped),
-  ``NOISE_UNITS`` (of its entry of R, a continuous-time intensity) and ``SINGULAR_AT_MARKER``
-  (its measurement is singular at the marker: the pre-planning NLP and the law's keep-out
-  barrier keep paths ``[markers] keep_out`` from such markers);
+  ``NOISE_UNITS`` (of its entry of R, a continuous-time intensity), ``DEPENDS_ON_HEADING``
+  (h depends on theta: H_theta may be non-zero, and the information is not confined to the
+  position block) and ``SINGULAR_AT_MARKER`` (its measurement is singular at the marker: the
+  pre-planning NLP and the law's keep-out barrier keep paths ``[markers] keep_out`` from such
+  markers);
 * ``row(x, y, theta, mx, my) -> Row``, compiled (``jit_inline``): whether the measurement is
   defined there, h, the row H = dh/dq (3,) and its Jacobian dH/dq (3, 3, row by row) at
   q = (x, y, theta) for the marker (mx, my);
@@ -15,7 +17,10 @@ A model is one module of :mod:`sensectl.core.sensors` with
 Everything the EKF and the information kernels need follows from H and dH/dq: the filter's
 update, and along a planned path the measurement information c H^T R^-1 H (eq. 7) with its
 derivative with respect to the path sample (``sensors.information``). Registering a model is
-one entry of ``sensors.MODELS`` and one branch of ``sensors.measurement_row``; no kernel
+one entry of ``sensors.MODELS`` and one branch of ``sensors.measurement_row`` (the compiled
+dispatch; ``tests/unit/test_sensors.py`` checks that every registered code reaches its own
+module's row, and each declared flag against the rows); the codes, the flags the kernels read,
+the scenario schema's choices and the units in its help all derive from ``MODELS``; no kernel
 changes.
 """
 

@@ -18,6 +18,7 @@ NAME = "squared_range"
 ANGLE = False  # the measurement is not an angle (its innovation is not wrapped)
 NOISE_UNITS = "m^4 s"
 SINGULAR_AT_MARKER = False  # h = r^2 is smooth everywhere
+DEPENDS_ON_HEADING = False  # h depends on the position only (H_theta = 0)
 
 @jit_inline
 def row(x: float, y: float, theta: float, mx: float, my: float) -> Row:
