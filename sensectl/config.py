@@ -10,9 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-#: The planners a scenario may name (the registry ``planners.PLANNERS`` has the same keys; kept
-#: here so that validating a scenario does not import the compiled planners).
-PLANNER_NAMES = ("cre", "cg", "og", "random")
+from sensectl.planner_registry import PLANNERS
+
+#: The planners a scenario may name: the registry's (:mod:`sensectl.planner_registry`).
+PLANNER_NAMES: tuple[str, ...] = tuple(PLANNERS)
 #: The paper's three, what a scenario runs when it names none.
 DEFAULT_PLANNERS = ("cre", "og", "random")
 #: Which runs of a command write recordings (``[simulation] record``, ``--record``) when the

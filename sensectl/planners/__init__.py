@@ -28,8 +28,10 @@ about 10x), and its displacement per update is capped at ``step_cap``.
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 
+from sensectl import planner_registry
 from sensectl.planners.base import Objective, Planner
 from sensectl.planners.cg import CGPlanner
 from sensectl.planners.cre import CREPlanner
@@ -44,12 +46,17 @@ __all__ = [
     "make_planner", "to_params",
 ]
 
-#: Planner registry: scenario files name planners, never import paths.
+
+def _load(target: str) -> Callable[[], Planner]:
+    """The class a registry entry (``"module:Class"``) names."""
+    module, _, name = target.partition(":")
+    cls: Callable[[], Planner] = getattr(importlib.import_module(module), name)
+    return cls
+
+
+#: Every registered planner's class, by name (:data:`sensectl.planner_registry.PLANNERS`).
 PLANNERS: dict[str, Callable[[], Planner]] = {
-    "cre": CREPlanner,
-    "cg": CGPlanner,
-    "og": OGPlanner,
-    "random": RandomPlanner,
+    name: _load(target) for name, target in planner_registry.PLANNERS.items()
 }
 
 

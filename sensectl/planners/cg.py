@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from sensectl.planners.cre import CREPlanner
 from sensectl.planners.problem import PlanningProblem
 
@@ -24,6 +26,13 @@ class CGPlanner(CREPlanner):
 
     name = "cg"
 
+    def __init__(self) -> None:
+        self._noiseless: tuple[PlanningProblem, tuple[Any, ...]] | None = None
+
     def prediction_spec(self, problem: PlanningProblem) -> tuple[Any, ...]:
-        """The information spec of the prediction: W = 0 (no process noise)."""
-        return problem.packed.noiseless_information
+        """The information spec of the prediction: the problem's with W = 0 (no process
+        noise), built once per problem (a planner serves one run)."""
+        if self._noiseless is None or self._noiseless[0] is not problem:
+            spec = tuple(problem.information._replace(W=np.zeros((2, 2))))
+            self._noiseless = (problem, spec)
+        return self._noiseless[1]

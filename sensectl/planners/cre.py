@@ -10,11 +10,11 @@ import numpy as np
 from sensectl.config import PlannerConfig
 from sensectl.core import kernels
 from sensectl.core.types import FloatArray
-from sensectl.planners.base import Objective
+from sensectl.planners.base import Measuring, Objective
 from sensectl.planners.problem import PlanningProblem
 
 
-class CREPlanner:
+class CREPlanner(Measuring):
     """Schatten norm of the CRE-predicted information P^{-1}(1) (eqs. 7, 9, 11, 19)."""
 
     name = "cre"

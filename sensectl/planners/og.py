@@ -8,11 +8,11 @@ import numpy as np
 from sensectl.config import PlannerConfig
 from sensectl.core import kernels
 from sensectl.core.types import FloatArray
-from sensectl.planners.base import Objective
+from sensectl.planners.base import Measuring, Objective
 from sensectl.planners.problem import PlanningProblem
 
 
-class OGPlanner:
+class OGPlanner(Measuring):
     """Schatten norm of the filter information plus the observability Gramian (eqs. 3-4, 9)."""
 
     name = "og"

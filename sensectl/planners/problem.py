@@ -159,10 +159,7 @@ class PlanningProblem:
             nodes_per_span=nodes_per_span,
             cfg=cfg,
             keep_out=keep_out,
-            packed=PackedSpecs(
-                tuple(spline), tuple(information), tuple(law),
-                tuple(information._replace(W=np.zeros((2, 2)))),
-            ),
+            packed=PackedSpecs(tuple(spline), tuple(information), tuple(law)),
         )
 
 
@@ -173,8 +170,6 @@ class PackedSpecs:
     spline: tuple[Any, ...]
     information: tuple[Any, ...]
     law: tuple[Any, ...]
-    #: ``information`` with W = 0: eq. (7) without process noise (the constructibility Gramian)
-    noiseless_information: tuple[Any, ...]
 
 
 #: Fields of :class:`~sensectl.core.kernels.LawSettings` taken by name from PlannerConfig.

@@ -36,7 +36,7 @@ def preplan(
     info = P0^{-1} (3, 3)), by the pre-planner the configuration names. ``straight`` (N, 2) is
     the straight guess, the NLP's second start when it differs from ``ctrl`` (see :mod:`.nlp`)."""
     cfg = problem.cfg
-    if cfg.preplan == "nlp" and planner.objective(problem, ctrl, 0.0, info) is not None:
+    if cfg.preplan == "nlp" and planner.has_measure:
         starts = [ctrl]
         if (cfg.preplan_straight_start and straight is not None
                 and not np.array_equal(straight, ctrl)):

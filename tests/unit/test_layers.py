@@ -17,7 +17,8 @@ PACKAGE = Path(__file__).resolve().parents[2] / "sensectl"
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("core", ("sensectl.core",)),
     ("models", ("sensectl.config", "sensectl.runresult", "sensectl.initial_paths",
-                "sensectl.planners", "sensectl.preplanning", "sensectl.numeric_env")),
+                "sensectl.planners", "sensectl.preplanning", "sensectl.numeric_env",
+                "sensectl.planner_registry")),
     ("simulation", ("sensectl.simulate", "sensectl.runlog")),
     ("orchestration", ("sensectl.scenario", "sensectl.scenario_errors",
                        "sensectl.scenario_sections", "sensectl.scenario_grid",
