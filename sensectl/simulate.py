@@ -28,8 +28,9 @@ gains, true V).
 
 Random streams derive from ``SeedSequence(entropy=config.seed, spawn_key=(seed, purpose))``:
 purpose 0 the initial random path, 1 the actuation noise, 2 the measurement noise, 3 the
-further random starts of the offline optimum (drawn only when it is asked for). The planner
-never enters the key, so every planner of a seed sees the same path guess and the same noise.
+further random starts of the offline optimum (drawn only when it is asked for), all from
+:func:`sensectl.seeds.stream`. The planner never enters the key, so every planner of a seed
+sees the same path guess and the same noise.
 
 Status: ``ok``, ``timeout`` (the time cap) or ``diverged`` (numerical trouble: a non-finite
 number, a singular path, an innovation covariance that is not positive definite, a singular
@@ -46,19 +47,18 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sensectl.config import PLANNER_NAMES, RunConfig
+from sensectl.config import RunConfig
 from sensectl.core import bspline, ekf, kernels, loop_step, sensors
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
 from sensectl.core.types import FloatArray
 from sensectl.initial_paths import InfeasibleBudget, random_path, straight_path
-from sensectl.planners import Planner, PlanningProblem, law_step, make_planner
+from sensectl.planners import PLANNERS, Planner, PlanningProblem, law_step, make_planner
 from sensectl.preplanning import Preplan, preplan
 from sensectl.preplanning.optimum import Optimum, offline_optimum, starts
 from sensectl.runlog import RunLog, summary_row
 from sensectl.runresult import RunResult
-
-PURPOSE_PATH, PURPOSE_ACTUATION, PURPOSE_MEASUREMENT, PURPOSE_OPTIMUM = 0, 1, 2, 3
+from sensectl.seeds import PURPOSE_OPTIMUM, stream, streams
 
 #: The plan is final once less than this fraction of the energy budget is left (the last ~0.5 s
 #: of a Table I run): the robot then finishes the frozen path on its feedforward inputs.
@@ -80,16 +80,8 @@ def warm_up() -> None:
         planner=replace(config.planner, preplan_iterations=1),
         simulation=replace(config.simulation, time_cap=0.03),
     )
-    for planner in PLANNER_NAMES:
+    for planner in PLANNERS:
         run(tiny, planner, 0)
-
-
-def streams(entropy: int, seed: int) -> tuple[np.random.Generator, ...]:
-    """The run's three generators: initial path, actuation noise, measurement noise."""
-    return tuple(
-        np.random.default_rng(np.random.SeedSequence(entropy=entropy, spawn_key=(seed, purpose)))
-        for purpose in (PURPOSE_PATH, PURPOSE_ACTUATION, PURPOSE_MEASUREMENT)
-    )
 
 
 @dataclass(frozen=True)
@@ -103,6 +95,7 @@ class Loop:
     R_chol: FloatArray  # (m, m) lower Cholesky factor of R
     V_chol: FloatArray  # (2, 2) lower Cholesky factor of the true V
     steps_per_update: int  # simulation steps per planner period
+    step_spec: loop_step.StepSpec  # what the compiled step reads of all the above
 
     @staticmethod
     def of(config: RunConfig, planner: str) -> Loop:
@@ -110,14 +103,22 @@ class Loop:
         plan_obj = make_planner(planner)
         cfg = config.planner
         V_filter = problem.V if plan_obj.filter_models_actuation_noise(cfg) else np.zeros((2, 2))
+        R_chol = np.asarray(np.linalg.cholesky(problem.R), dtype=np.float64)
+        V_chol = _factor(problem.V)
         return Loop(
             config=config,
             problem=problem,
             planner=plan_obj,
             V_filter=V_filter,
-            R_chol=np.asarray(np.linalg.cholesky(problem.R), dtype=np.float64),
-            V_chol=_factor(problem.V),
+            R_chol=R_chol,
+            V_chol=V_chol,
             steps_per_update=max(1, int(round(cfg.period / config.simulation.dt))),
+            step_spec=loop_step.StepSpec(
+                knots=problem.knots, degree=problem.degree, speed=problem.speed,
+                dt=config.simulation.dt, T=problem.T, T_inv=problem.T_inv, M=problem.M,
+                markers=problem.markers, models=problem.information.models, R=problem.R,
+                R_chol=R_chol, V=problem.V, V_chol=V_chol, V_filter=V_filter,
+            ),
         )
 
 
@@ -167,16 +168,11 @@ def advance(
     recorded in ``log`` as it happens; the step's own row is the caller's to record.
     """
     problem = loop.problem
-    (
-        code, s_next, h, speed_s, d_energy, u, z,
-        q_next, mean_next, P_next, P_cons_next, P_act_next,
-    ) = loop_step.step(
-        state.ctrl, problem.knots, problem.degree, state.s, problem.speed,
-        loop.config.simulation.dt, problem.T, problem.T_inv, problem.M, problem.markers,
-        problem.information.models, problem.R, loop.R_chol, problem.V, loop.V_chol,
-        loop.V_filter,
-        state.q, state.belief.mean, state.belief.cov, state.P_cons, state.P_act, xi_w, xi_z,
-    )  # fmt: skip
+    start = loop_step.StepState(state.s, state.q, state.belief.mean, state.belief.cov,
+                                state.P_cons, state.P_act)
+    code, h, speed_s, d_energy, u, z, after = loop_step.step(
+        state.ctrl, loop.step_spec, start, xi_w, xi_z
+    )
     min_speed = min(state.min_speed, speed_s)
     if code == loop_step.SINGULAR_PATH:
         return Advance(
@@ -196,12 +192,12 @@ def advance(
         )
     moved = state._replace(
         t=state.t + h,
-        s=s_next,
+        s=after.s,
         k=state.k + 1,
-        q=q_next,
-        belief=Belief(mean_next, P_next),
-        P_cons=P_cons_next,
-        P_act=P_act_next,
+        q=after.q_true,
+        belief=Belief(after.mean, after.P),
+        P_cons=after.P_cons,
+        P_act=after.P_act,
         energy_spent=state.energy_spent + d_energy,
         u=u,
         z=z,
@@ -311,7 +307,7 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     P0 = np.diag(np.asarray(config.initial.covariance, dtype=float))
     # Every planner draws the seed's random path, so the streams stay aligned across planners.
     # A path the budget cannot pay for ends the run only where it is used.
-    uses_random = planner == "random" or config.path.initial == "random"
+    uses_random = loop.planner.initial_path(config.path) == "random"
     ctrl_random: FloatArray | None
     try:
         ctrl_random = random_path(
@@ -414,9 +410,8 @@ def _preplan(
     problem = loop.problem
     tic = time.perf_counter()
     info = ekf.information(state.belief.cov)
-    if not loop.config.planner.replan and loop.planner.objective(
-        problem, state.ctrl, 0.0, info
-    ) is None:  # without re-planning, a planner without a measure follows its guess as drawn
+    if not loop.config.planner.replan and not loop.planner.has_measure:
+        # without re-planning, a planner without a measure follows its guess as drawn
         return Advance(state), Preplan(0, False, state.ctrl[None], np.empty(0),
                                        np.empty((0, 3, 3)), np.zeros(3), method="none")
     pre = preplan(problem, loop.planner, state.ctrl, state.belief.mean, info, straight)
@@ -439,16 +434,15 @@ def _optimum(
     """J at t0 of the path the robot starts on, and the offline optimum when it is asked for
     (both for planners with an information measure only)."""
     problem, planner = loop.problem, loop.planner
+    if not planner.has_measure:
+        return math.nan, None
     info = ekf.information(state0.belief.cov)
     objective = planner.objective(problem, preplanned, 0.0, info)
-    if objective is None:
-        return math.nan, None
+    assert objective is not None  # a planner with a measure has an objective
     count = config.planner.optimum_starts
     if count <= 0:
         return objective.value, None
-    rng = np.random.default_rng(
-        np.random.SeedSequence(entropy=config.seed, spawn_key=(seed, PURPOSE_OPTIMUM))
-    )
+    rng = stream(config.seed, seed, PURPOSE_OPTIMUM)
     paths = starts(config, problem, straight, ctrl_random, rng, count)
     optimum = offline_optimum(
         problem, planner, state0.belief.mean, info, paths, preplanned, objective.value

@@ -19,12 +19,13 @@ composes :mod:`sensectl.core.ekf`, :mod:`~sensectl.core.unicycle` and
 6. the energy spent grows by sqrt(u^T M u) h (eq. 6).
 
 The standard normal draws xi_w (2,) and xi_z (m,) come from the caller, so that the random
-streams stay where the seeds say (``simulate.streams``).
+streams stay where the seeds say (``sensectl.seeds.streams``).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -189,58 +190,75 @@ def finite(a: FloatArray) -> bool:
     return True
 
 
+class StepSpec(NamedTuple):
+    """What stays fixed over a run, as :func:`step` reads it (one per run, built by the loop)."""
+
+    knots: FloatArray  # (N + degree + 1,) the clamped knots of the path
+    degree: int
+    speed: float  # v [m/s]
+    dt: float  # the nominal step [s]
+    T: FloatArray  # (2, 2) wheel matrix: (v, omega) = T (omega_R, omega_L)
+    T_inv: FloatArray  # (2, 2)
+    M: FloatArray  # (2, 2) energy weight (eq. 6)
+    markers: FloatArray  # (m, 2)
+    models: IntArray  # (m,) sensor-model codes (``sensectl.core.sensors.NAMES``)
+    R: FloatArray  # (m, m) measurement-noise intensity
+    R_chol: FloatArray  # (m, m) its lower Cholesky factor
+    V: FloatArray  # (2, 2) the true actuation-noise intensity
+    V_chol: FloatArray  # (2, 2) a factor F F^T = V
+    V_filter: FloatArray  # (2, 2) what the filter assumes
+
+
+class StepState(NamedTuple):
+    """What one step advances: the path parameter, the truth and the three covariances."""
+
+    s: float  # path parameter in [0, 1]
+    q_true: FloatArray  # (3,) the true state
+    mean: FloatArray  # (3,) the filter's estimate
+    P: FloatArray  # (3, 3) the filter's covariance
+    P_cons: FloatArray  # (3, 3) the consistent covariance (true V, optimal gain)
+    P_act: FloatArray  # (3, 3) the actual covariance (true V, the filter's gain)
+
+
+class StepResult(NamedTuple):
+    """A step's outcome: its status and what it measured, and the state after it."""
+
+    status: int  # ``OK`` or why the step stopped
+    h: float  # the step's length [s]
+    speed_s: float  # |gamma'(s)| at the start
+    energy: float  # the energy increment sqrt(u^T M u) h
+    u: FloatArray  # (2,) the wheel speeds applied
+    z: FloatArray  # (m,) the measurements (NaN where the step stopped before them)
+    state: StepState  # after the step (the input state when it stopped early)
+
+
 @jit
 def step(
-    ctrl: FloatArray,
-    knots: FloatArray,
-    degree: int,
-    s: float,
-    speed: float,
-    dt: float,
-    T: FloatArray,
-    T_inv: FloatArray,
-    M: FloatArray,
-    markers: FloatArray,
-    models: IntArray,
-    R: FloatArray,
-    R_chol: FloatArray,
-    V: FloatArray,
-    V_chol: FloatArray,
-    V_filter: FloatArray,
-    q_true: FloatArray,
-    mean: FloatArray,
-    P: FloatArray,
-    P_cons: FloatArray,
-    P_act: FloatArray,
-    xi_w: FloatArray,
-    xi_z: FloatArray,
-) -> tuple[
-    int, float, float, float, float, FloatArray, FloatArray,
-    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
-]:  # fmt: skip
+    ctrl: FloatArray, spec: StepSpec, state: StepState, xi_w: FloatArray, xi_z: FloatArray
+) -> StepResult:
     """One closed-loop step (module docstring, items 1-6).
 
     Parameters
     ----------
-    ctrl : (N, 2) control points; markers : (m, 2); models : (m,) their sensor models (codes of
-    ``sensectl.core.sensors.NAMES``); R, R_chol : (m, m) intensity and its lower
-    Cholesky factor; V, V_chol : (2, 2) the true actuation intensity and factor; V_filter : (2, 2)
-    what the filter assumes; q_true, mean : (3,); P, P_cons, P_act : (3, 3) the filter's, the
-    consistent and the actual covariance; xi_w : (2,), xi_z : (m,) standard normal draws.
+    ctrl : (N, 2) control points; spec : the run's fixed inputs; state : the step's start;
+    xi_w : (2,), xi_z : (m,) standard normal draws.
 
     Returns
     -------
-    status, s_next, h, |gamma'(s)|, energy increment, u (2,), z (m,), q_true, mean, P, P_cons,
-    P_act (the state after the step). With a status other than ``OK`` the step stopped where it
-    found the problem and the arrays are the inputs (``NOT_FINITE``: the outputs).
+    A :class:`StepResult`. With a status other than ``OK`` the step stopped where it found the
+    problem and its ``state`` is the input (``NOT_FINITE``: the outputs).
     """
+    knots, degree, speed, dt = spec.knots, spec.degree, spec.speed, spec.dt
+    T, T_inv, M, markers, models = spec.T, spec.T_inv, spec.M, spec.markers, spec.models
+    R, R_chol, V, V_chol, V_filter = spec.R, spec.R_chol, spec.V, spec.V_chol, spec.V_filter
+    s, q_true, mean, P, P_cons, P_act = state
     m = markers.shape[0]
     dx, dy, ddx, ddy = _path_derivatives(ctrl, knots, degree, s)
     speed_s = math.hypot(dx, dy)
     u = np.zeros(2)
     z = np.full(m, np.nan)
     if not speed_s > SPEED_FLOOR:
-        return SINGULAR_PATH, s, 0.0, speed_s, 0.0, u, z, q_true, mean, P, P_cons, P_act
+        return StepResult(SINGULAR_PATH, 0.0, speed_s, 0.0, u, z, state)
     kappa = (dx * ddy - dy * ddx) / speed_s**3
     u[0] = T_inv[0, 0] * speed + T_inv[0, 1] * speed * kappa
     u[1] = T_inv[1, 0] * speed + T_inv[1, 1] * speed * kappa
@@ -286,7 +304,7 @@ def step(
         pred = measurement_row(code, mean_pred[0], mean_pred[1], mean_pred[2], markers[i, 0],
                                markers[i, 1])
         if not (true[0] and pred[0]):
-            return SINGULAR_MEASUREMENT, s, h, speed_s, 0.0, u, z, q_true, mean, P, P_cons, P_act
+            return StepResult(SINGULAR_MEASUREMENT, h, speed_s, 0.0, u, z, state)
         z[i] = true[1] + nu[i]
         innovation[i] = z[i] - pred[1]
         if is_angle(code):
@@ -298,7 +316,7 @@ def step(
     ok, K = _gain(P_pred, H, R_step)
     ok_cons, K_cons = _gain(P_cons_pred, H, R_step)
     if not (ok and ok_cons):
-        return NOT_POSITIVE_DEFINITE, s, h, speed_s, 0.0, u, z, q_true, mean, P, P_cons, P_act
+        return StepResult(NOT_POSITIVE_DEFINITE, h, speed_s, 0.0, u, z, state)
     correction = _mv(K, innovation)
     mean_next = np.empty(3)
     for i in range(3):
@@ -313,7 +331,5 @@ def step(
     ok_all = finite(q_next) and finite(mean_next) and finite(P_next)
     if not (ok_all and finite(P_cons_next) and finite(P_act_next)):
         status = NOT_FINITE
-    return (
-        status, min(1.0, s + ds), h, speed_s, energy, u, z,
-        q_next, mean_next, P_next, P_cons_next, P_act_next,
-    )  # fmt: skip
+    after = StepState(min(1.0, s + ds), q_next, mean_next, P_next, P_cons_next, P_act_next)
+    return StepResult(status, h, speed_s, energy, u, z, after)

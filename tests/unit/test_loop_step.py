@@ -131,12 +131,20 @@ def random_case(rng: np.random.Generator, n_markers: int) -> dict[str, Any]:
 
 
 def compiled_step(case: dict[str, Any]) -> tuple[Any, ...]:
-    return loop_step.step(
-        case["ctrl"], KNOTS, DEGREE, case["s"], case["speed"], case["dt"], T, T_INV, M,
-        case["markers"], case["models"], case["R"], np.linalg.cholesky(case["R"]), case["V"],
-        np.linalg.cholesky(case["V"]), case["V_filter"], case["q_true"], case["belief"].mean,
-        case["belief"].cov, case["P_cons"], case["P_act"], case["xi_w"], case["xi_z"],
-    )  # fmt: skip
+    """The compiled step of ``case``, flattened: status, s, h, |gamma'|, energy, u, z, q,
+    mean, P, P_cons, P_act."""
+    spec = loop_step.StepSpec(
+        knots=KNOTS, degree=DEGREE, speed=case["speed"], dt=case["dt"], T=T, T_inv=T_INV, M=M,
+        markers=case["markers"], models=case["models"], R=case["R"],
+        R_chol=np.linalg.cholesky(case["R"]), V=case["V"], V_chol=np.linalg.cholesky(case["V"]),
+        V_filter=case["V_filter"],
+    )
+    start = loop_step.StepState(case["s"], case["q_true"], case["belief"].mean,
+                                case["belief"].cov, case["P_cons"], case["P_act"])
+    result = loop_step.step(case["ctrl"], spec, start, case["xi_w"], case["xi_z"])
+    after = result.state
+    return (result.status, after.s, result.h, result.speed_s, result.energy, result.u,
+            result.z, *after[1:])
 
 
 @pytest.mark.parametrize("n_markers", [1, 2, 3, 5])
