@@ -10,13 +10,14 @@ columns once, at the end of the run.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
+from sensectl.core.types import FloatArray
 from sensectl.runresult import (
     BELIEF_COLUMNS,
     COV_COLUMNS,
@@ -24,8 +25,6 @@ from sensectl.runresult import (
     plan_columns,
     timeseries_columns,
 )
-
-FloatArray = NDArray[np.float64]
 
 #: (row, column) of each unique covariance entry, in the order of ``COV_COLUMNS``.
 _COV_ENTRIES: dict[str, tuple[int, int]] = dict(
@@ -163,28 +162,46 @@ def _finite(*arrays: FloatArray) -> bool:
     return math.isfinite(sum(float(a.sum()) for a in arrays))
 
 
+class RunEnd(NamedTuple):
+    """How a run ended and where: its identity, status and the loop's final state."""
+
+    planner: str
+    seed: int
+    status: str  # ok, timeout or diverged
+    reason: str  # why it did not end ok ("" when it did)
+    t: float  # [s] the final time
+    energy_spent: float
+    q_true: FloatArray  # (3,)
+    belief: Belief  # the filter's final estimate and covariance
+    P_cons: FloatArray  # (3, 3) the consistent covariance at t_f
+    P_act: FloatArray  # (3, 3) the actual covariance at t_f
+    min_speed_ratio: float  # min |gamma'| over delta_min
+
+
+class PreplanEnd(NamedTuple):
+    """What pre-planning gave: the method and its note, J of the path the robot starts on, and
+    the offline optimum's J and number of distinct optima (NaN when not asked for)."""
+
+    method: str = ""
+    note: str = ""
+    value: float = math.nan
+    optimum_value: float = math.nan
+    optimum_distinct: float = math.nan
+
+
 def summary_row(
-    *,
-    planner: str,
-    seed: int,
-    status: str,
-    reason: str,
-    t: float,
-    energy_spent: float,
-    q_true: FloatArray,
-    belief: Belief,
-    P_cons: FloatArray,
-    P_act: FloatArray,
-    timeseries: dict[str, FloatArray],
-    min_speed_ratio: float,
-    scored: NDArray[np.bool_],
-    updates: int,
-    wall: float,
-    planner_seconds: float,
+    end: RunEnd, preplan: PreplanEnd, timeseries: dict[str, FloatArray],
+    scored: NDArray[np.bool_], log: RunLog, wall: float,
 ) -> dict[str, Any]:
     """The run's summary row (keys :data:`~sensectl.runresult.SUMMARY_COLUMNS`, NaN where
-    undefined): final truth, estimate, error (angle wrapped), the three covariances at t_f,
-    NEES, and the coherency error over the time-series rows ``scored`` (bool, per row)."""
+    undefined), built once: final truth, estimate, error (angle wrapped), the three covariances
+    at t_f, NEES, the coherency error over the time-series rows ``scored`` (bool, per row), the
+    pre-planning columns (``preplan_gap`` = 1 - J / J_opt), the planner's updates and time
+    (``log``) and the run's wall time."""
+    planner, seed, status, reason = end.planner, end.seed, end.status, end.reason
+    t, energy_spent, q_true, belief = end.t, end.energy_spent, end.q_true, end.belief
+    P_cons, P_act, min_speed_ratio = end.P_cons, end.P_act, end.min_speed_ratio
+    updates, planner_seconds = log.updates, log.planner_seconds
     nan = math.nan
     row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, nan)
     row.update(
@@ -229,10 +246,26 @@ def summary_row(
             actual_cov_trace=float(np.trace(P_act)),
             nees=float(err @ np.linalg.solve(belief.cov, err)),
         )
+    row.update(
+        preplan=preplan.method,
+        preplan_note=preplan.note,
+        preplan_value=preplan.value,
+        optimum_value=preplan.optimum_value,
+        preplan_gap=1.0 - preplan.value / preplan.optimum_value,
+        optimum_distinct=preplan.optimum_distinct,
+    )
     if scored.any():
         pos = np.asarray(timeseries["coherency_pos"])[scored]
         ang = np.asarray(timeseries["coherency_theta"])[scored]
         row["coherency_rms"] = float(np.sqrt(np.mean(pos**2)))
         row["coherency_max"] = float(np.max(pos))
         row["coherency_theta_max"] = float(np.max(np.abs(ang)))
-    return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in row.items()}
+    return {k: _plain(v) for k, v in row.items()}
+
+
+def _plain(value: Any) -> Any:
+    """A summary value as a plain Python value: numpy floats as floats, every NaN as the one
+    ``math.nan`` (so that two rows of the same run compare equal, NaN and all)."""
+    if isinstance(value, float | np.floating):
+        return math.nan if math.isnan(value) else float(value)
+    return value

@@ -56,7 +56,7 @@ from sensectl.initial_paths import InfeasibleBudget, random_path, straight_path
 from sensectl.planners import PLANNERS, Planner, PlanningProblem, law_step, make_planner
 from sensectl.preplanning import Preplan, preplan
 from sensectl.preplanning.optimum import Optimum, offline_optimum, starts
-from sensectl.runlog import RunLog, summary_row
+from sensectl.runlog import PreplanEnd, RunEnd, RunLog, summary_row
 from sensectl.runresult import RunResult
 from sensectl.seeds import PURPOSE_OPTIMUM, stream, streams
 
@@ -367,25 +367,16 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
 
     timeseries = log.timeseries()
     replanning = timeseries["energy"] < (1.0 - FINAL_PLAN_FRACTION) * problem.energy_budget
-    summary = summary_row(
-        planner=planner, seed=seed, status=status, reason=reason, t=state.t,
-        energy_spent=state.energy_spent, q_true=state.q, belief=state.belief,
-        P_cons=state.P_cons, P_act=state.P_act, timeseries=timeseries,
-        min_speed_ratio=state.min_speed / config.planner.delta_min,
-        # the coherency task runs from the first second (after the initial correction) until
-        # the plan is final; while the path is frozen nothing re-anchors it: not scored
-        scored=(timeseries["t"] > COHERENCY_SCORED_AFTER) & replanning,
-        updates=log.updates, wall=time.perf_counter() - wall0,
-        planner_seconds=log.planner_seconds,
-    )  # fmt: skip
-    summary.update(
-        preplan=method,
-        preplan_note=note,
-        preplan_value=preplan_value,
-        optimum_value=optimum.value if optimum else math.nan,
-        preplan_gap=1.0 - preplan_value / optimum.value if optimum else math.nan,
-        optimum_distinct=optimum.distinct if optimum else math.nan,
-    )
+    end = RunEnd(planner, seed, status, reason, state.t, state.energy_spent, state.q,
+                 state.belief, state.P_cons, state.P_act,
+                 state.min_speed / config.planner.delta_min)
+    pre_end = PreplanEnd(method, note, preplan_value,
+                         optimum.value if optimum else math.nan,
+                         optimum.distinct if optimum else math.nan)
+    # the coherency task runs from the first second (after the initial correction) until the
+    # plan is final; while the path is frozen nothing re-anchors it: not scored
+    scored = (timeseries["t"] > COHERENCY_SCORED_AFTER) & replanning
+    summary = summary_row(end, pre_end, timeseries, scored, log, time.perf_counter() - wall0)
     return RunResult(
         summary=summary,
         timeseries=timeseries,

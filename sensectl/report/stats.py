@@ -32,10 +32,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy import stats as sps
 
-FloatArray = NDArray[np.float64]
+from sensectl.core.types import FloatArray
 
 #: Metrics compared between planners (consistent, actual covariance; consistent information).
 HEADLINE_METRICS: tuple[str, ...] = (

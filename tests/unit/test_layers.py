@@ -17,6 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[2] / "sensectl"
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("core", ("sensectl.core",)),
     ("models", ("sensectl.config", "sensectl.runresult", "sensectl.initial_paths",
+                "sensectl.seeds",
                 "sensectl.planners", "sensectl.preplanning", "sensectl.numeric_env",
                 "sensectl.planner_registry")),
     ("simulation", ("sensectl.simulate", "sensectl.runlog")),
