@@ -24,6 +24,10 @@ The gradients are exact (the compiled kernels'); the solver is scipy's SLSQP (me
 trust-constr on Table I: SLSQP reaches a higher J with ~150 evaluations in ~30 ms,
 trust-constr a lower one after 4,000 evaluations and 3.5 s). The solver's equality tolerance
 is then closed by a few Newton steps along grad E, so the energy holds to rounding.
+:func:`solve` is the one SLSQP set-up (the constraints above, the bound a >= 0, the options,
+one BLAS thread); a variant of the problem adds its own constraints to it (the endpoint
+optimum's fixed end, :func:`sensectl.preplanning.optimum.endpoint_optimum`) rather than
+setting SLSQP up again.
 
 The problem has several local optima. :func:`nlp_preplan` solves it from the run's initial
 guess and, when that is not the straight guess, from the straight guess too
@@ -39,6 +43,7 @@ falls back to the law's pre-planning and says why in ``Preplan.note``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +69,9 @@ ENERGY_NEWTON_STEPS = 4
 #: What the objective returns at a point where J is not a finite positive number (a degenerate
 #: path the line search stepped onto): large, so that the search backs off.
 INFEASIBLE_OBJECTIVE = 1e3
+
+#: A constraint in scipy's form: {"type": "eq" | "ineq", "fun": z -> values, "jac": z -> rows}.
+Constraint = dict[str, Any]
 
 
 @dataclass
@@ -103,6 +111,15 @@ class PreplanningNLP:
         info = self.problem.information
         self._avoid = (sensors.singular_markers(info.markers, info.models)
                        if self.keep_out > 0.0 else np.zeros((0, 2)))
+
+    @classmethod
+    def of(
+        cls, problem: PlanningProblem, planner: Planner, q_hat: FloatArray, info: FloatArray
+    ) -> PreplanningNLP:
+        """The run's NLP as the configuration sets it up (``[planner] nlp_regularity_samples``,
+        ``[markers] keep_out``), for the belief (q_hat (3,), info = P0^{-1} (3, 3))."""
+        return cls(problem, planner, np.asarray(q_hat, dtype=float), info,
+                   problem.cfg.nlp_regularity_samples, problem.keep_out)
 
     @property
     def dp_dz(self) -> FloatArray:
@@ -196,6 +213,17 @@ class PreplanningNLP:
                 for dk in d]
         return np.asarray(np.vstack(rows) @ self._dp_dz)
 
+    def constraints(self) -> list[Constraint]:
+        """The NLP's constraints (module docstring): the energy, the regularity and, where a
+        marker is kept out of, the keep-out margin."""
+        out = [
+            {"type": "eq", "fun": self.energy_residual, "jac": self.energy_jacobian},
+            {"type": "ineq", "fun": self.regularity, "jac": self.regularity_jacobian},
+        ]
+        if self.has_keep_out:
+            out.append({"type": "ineq", "fun": self.keep_out_margin, "jac": self.keep_out_jacobian})
+        return out
+
     @property
     def _delta2(self) -> float:
         return float(self.problem.cfg.delta_max) ** 2
@@ -258,8 +286,20 @@ def _one_blas_thread() -> Any:
     return threadpool_limits(limits=1, user_api="blas")
 
 
-def solve(nlp: PreplanningNLP, start: FloatArray, max_iterations: int, tolerance: float) -> Solve:
-    """SLSQP on ``nlp`` from the control points ``start`` (N, 2)."""
+def solve(
+    nlp: PreplanningNLP,
+    start: FloatArray,
+    max_iterations: int,
+    tolerance: float,
+    extra: Sequence[Constraint] = (),
+) -> Solve:
+    """SLSQP on ``nlp`` from the control points ``start`` (N, 2), under the NLP's constraints
+    and the ``extra`` ones of a variant of the problem (module docstring).
+
+    Every solve of the pre-planning NLP goes through here, so that each keeps the same
+    constraints, bound, options and BLAS thread. ``success`` covers the NLP's own constraints
+    (:meth:`PreplanningNLP.violation`); whoever adds ``extra`` constraints checks them.
+    """
     from scipy.optimize import minimize  # imported here: ~0.2 s that most commands never need
 
     z0 = nlp.z_of(np.asarray(start, dtype=float))
@@ -274,18 +314,11 @@ def solve(nlp: PreplanningNLP, start: FloatArray, max_iterations: int, tolerance
     def record(zk: FloatArray) -> None:
         iterates.append(nlp.ctrl_of(zk))
 
-    constraints = [
-        {"type": "eq", "fun": nlp.energy_residual, "jac": nlp.energy_jacobian},
-        {"type": "ineq", "fun": nlp.regularity, "jac": nlp.regularity_jacobian},
-    ]
-    if nlp.has_keep_out:
-        constraints.append(
-            {"type": "ineq", "fun": nlp.keep_out_margin, "jac": nlp.keep_out_jacobian}
-        )
-    bounds = [(0.0, None)] + [(None, None)] * (z0.size - 1)
+    bounds = [(0.0, None)] + [(None, None)] * (z0.size - 1)  # a >= 0: along the heading
     with _one_blas_thread():
         res: Any = minimize(
-            cost, z0, jac=True, method="SLSQP", bounds=bounds, constraints=constraints,
+            cost, z0, jac=True, method="SLSQP", bounds=bounds,
+            constraints=[*nlp.constraints(), *extra],
             callback=record, options={"maxiter": max_iterations, "ftol": tolerance},
         )  # fmt: skip
     z = np.asarray(res.x, dtype=float)
@@ -326,8 +359,7 @@ def nlp_preplan(
     the planner's J and matrix there.
     """
     cfg = problem.cfg
-    nlp = PreplanningNLP(problem, planner, np.asarray(q_hat, dtype=float), info,
-                         cfg.nlp_regularity_samples, problem.keep_out)
+    nlp = PreplanningNLP.of(problem, planner, q_hat, info)
     solves = [solve(nlp, start, cfg.nlp_max_iterations, cfg.nlp_tolerance) for start in starts]
     good = [r for r in solves if r.success]
     if not good:

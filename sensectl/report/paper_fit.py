@@ -27,10 +27,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sensectl.core import ekf
 from sensectl.core.types import FloatArray
 from sensectl.palette import planner_color
+from sensectl.planners import PlanningProblem, make_planner
+from sensectl.preplanning.nlp import PreplanningNLP, solve
+from sensectl.preplanning.optimum import endpoint_optimum, seed_starts
 from sensectl.report import figures
 from sensectl.report.stats import PAPER_TABLE1
+from sensectl.scenario import parse_scenario
 
 PLANNERS = ("cre", "og")
 LAMBDAS = ("info_lambda_min", "info_lambda_max")
@@ -163,45 +168,35 @@ def paths_figure(
 
 def endpoint_study(scenario: Mapping[str, Any], starts: int = ENDPOINT_STARTS) -> pd.DataFrame:
     """Under the folder's base assumptions (its scenario without the grid): for CRE and OG the
-    best J at t0 (the offline optimum from ``starts`` starts) and the best J of a path that ends
-    where the paper's CRE or OG path ends (:func:`sensectl.preplanning.optimum.endpoint_optimum`),
-    with their ratio. One row per (planner, paper endpoint)."""
-    from sensectl.core import ekf
-    from sensectl.initial_paths import straight_path
-    from sensectl.planners import PlanningProblem, make_planner
-    from sensectl.preplanning.nlp import PreplanningNLP, solve
-    from sensectl.preplanning.optimum import endpoint_optimum
-    from sensectl.preplanning.optimum import starts as optimum_starts
-    from sensectl.scenario import parse_scenario
-    from sensectl.simulate import PURPOSE_OPTIMUM, streams
+    best J at t0 (the pre-planning NLP's best local optimum from seed 0's ``starts`` offline
+    optimum starts) and the best J of a path that ends where the paper's CRE or OG path ends
+    (:func:`sensectl.preplanning.optimum.endpoint_optimum`, from the same starts), with their
+    ratio. One row per (planner, paper endpoint).
 
+    The starts are seed 0's as a run draws them (``optimum.seed_starts``); a random path the
+    budget cannot pay for is skipped, the column ``note`` says why ("" when every start was
+    drawn) and ``starts`` how many there were, so the study still has a row per pair.
+    """
     base = dict(scenario)
     base["sweep"] = {}
     config = parse_scenario(base, source="manifest").to_config()
     problem = PlanningProblem.from_config(config)
     q_hat = np.asarray(config.initial.estimate, dtype=float)
     info = ekf.information(np.diag(np.asarray(config.initial.covariance, dtype=float)))
-    straight = straight_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M)
-    from sensectl.initial_paths import random_path
-
-    seed_path = random_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M,
-                            streams(config.seed, 0)[0])
-    rng = np.random.default_rng(np.random.SeedSequence(entropy=config.seed,
-                                                       spawn_key=(0, PURPOSE_OPTIMUM)))
-    paths = optimum_starts(config, problem, straight, seed_path, rng, starts)
+    drawn = seed_starts(config, problem, 0, starts)
+    cfg = config.planner
     rows = []
     for planner in PLANNERS:
         plan = make_planner(planner)
-        nlp = PreplanningNLP(problem, plan, q_hat, info, config.planner.nlp_regularity_samples,
-                             problem.keep_out)
-        free = [r.value for r in (solve(nlp, p, config.planner.nlp_max_iterations,
-                                        config.planner.nlp_tolerance) for p in paths)
-                if r.success]
+        nlp = PreplanningNLP.of(problem, plan, q_hat, info)
+        free = [r.value for r in (solve(nlp, p, cfg.nlp_max_iterations, cfg.nlp_tolerance)
+                                  for p in drawn.paths) if r.success]
         best = max(free) if free else math.nan
         for target_of, paper in PAPER_TABLE1.items():
             target = np.array([paper["x"], paper["y"]])
-            value, _ = endpoint_optimum(problem, plan, q_hat, info, target, paths)
+            value, _ = endpoint_optimum(problem, plan, q_hat, info, target, drawn.paths)
             rows.append({"planner": planner, "ends_at": f"the paper's {target_of} q(t_f)",
                          "target_x": target[0], "target_y": target[1], "best_J": best,
-                         "best_J_ending_there": value, "ratio": value / best})
+                         "best_J_ending_there": value, "ratio": value / best,
+                         "starts": len(drawn.paths), "note": drawn.skipped})
     return pd.DataFrame(rows)

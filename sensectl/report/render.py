@@ -589,6 +589,8 @@ def _paper_fit_blocks(data: ReportData) -> list[Block]:
             "at t0 over the pre-planning NLP's local optima, and the best J of a path that ends "
             "at the paper's final position (the same NLP with the path's end fixed), from the "
             "same starts."))
+        notes = sorted({str(n) for n in study.get("note", ()) if n})
+        blocks.extend(Paragraph(f"Note: {n}.") for n in notes)
         blocks.append(Table(
             ("planner", "path ends at", "best J", "best J ending there", "ratio"),
             tuple((str(r["planner"]), str(r["ends_at"]), num(r["best_J"]),

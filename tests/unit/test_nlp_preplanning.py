@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sensectl import simulate
+from sensectl import seeds, simulate
 from sensectl.config import RunConfig
 from sensectl.core import bspline, ekf
 from sensectl.initial_paths import InfeasibleBudget, random_path, straight_path
@@ -23,7 +23,13 @@ from sensectl.preplanning.nlp import (
     PreplanningNLP,
     solve,
 )
-from sensectl.preplanning.optimum import SAME_PATH_DISTANCE, offline_optimum, starts
+from sensectl.preplanning.optimum import (
+    SAME_PATH_DISTANCE,
+    endpoint_optimum,
+    offline_optimum,
+    seed_starts,
+    starts,
+)
 from sensectl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -198,6 +204,16 @@ def test_the_optimum_moves_no_other_stream() -> None:
     assert a.summary["optimum_value"] == b.summary["optimum_value"]
     assert a.optimum is not None and len(a.optimum["value"]) == 4
     assert a.optimum_ctrl is not None
+    # seed_starts draws the run's starts: the optimum from them is the run's, start by start
+    problem = PlanningProblem.from_config(on)
+    q_hat = np.asarray(on.initial.estimate, dtype=float)
+    info = ekf.information(np.diag(np.asarray(on.initial.covariance, dtype=float)))
+    drawn = seed_starts(on, problem, 2, 4)
+    assert drawn.skipped == "" and len(drawn.paths) == 4
+    again = offline_optimum(problem, make_planner("cre"), q_hat, info, drawn.paths,
+                            a.preplanned_ctrl, a.summary["preplan_value"])
+    for column in ("value", "evaluations", "ctrl_x_3", "ctrl_y_5"):
+        np.testing.assert_array_equal(again.table[column], a.optimum[column])
 
 
 def test_a_random_path_the_budget_cannot_pay_for_ends_only_the_runs_that_use_it() -> None:
@@ -224,6 +240,31 @@ def test_a_random_path_the_budget_cannot_pay_for_ends_only_the_runs_that_use_it(
     assert cre.summary["optimum_value"] >= cre.summary["preplan_value"]
     with pytest.raises(InfeasibleBudget):
         simulate.run(config, "random", 0)
+    # a caller without a run draws the same starts, and is told why the seed's path is not one
+    drawn = seed_starts(config, problem, 0, 3)
+    assert "seed 0's random path is not a start" in drawn.skipped
+    assert "cannot pay for the random path's turns" in drawn.skipped
+    as_run = starts(config, problem, straight, None,
+                    seeds.stream(config.seed, 0, seeds.PURPOSE_OPTIMUM), 3)
+    assert len(drawn.paths) == len(as_run) == 3
+    for mine, theirs in zip(drawn.paths, as_run, strict=True):
+        np.testing.assert_array_equal(mine, theirs)
+
+
+def test_the_endpoint_study_skips_a_random_path_the_budget_cannot_pay_for() -> None:
+    """The report's endpoint study under the infeasible budget above (it raised
+    InfeasibleBudget): rows for every pair, from the starts that could be drawn, and the reason
+    the seed's path is missing."""
+    from sensectl.report.paper_fit import endpoint_study
+
+    scenario = load_scenario(ROOT / "scenarios" / "table1.toml").with_overrides(
+        {"robot.wheel_radius": 0.05, "path.energy_units": "wheel"})
+    study = endpoint_study(scenario.resolved(), starts=2)
+    assert len(study) == 4
+    assert (study["starts"] == 2).all()
+    assert study["note"].str.contains("cannot pay for the random path's turns").all()
+    # (SLSQP does not converge on this tight budget: best_J is NaN there, not a crash)
+    assert {"best_J", "best_J_ending_there", "ratio"} <= set(study.columns)
 
 
 def test_the_solve_does_not_depend_on_the_process_blas_threads() -> None:
@@ -244,7 +285,7 @@ def test_the_solve_does_not_depend_on_the_process_blas_threads() -> None:
 
 
 def test_an_endpoint_constrained_optimum_ends_there_and_is_bounded_by_the_free_one() -> None:
-    from sensectl.preplanning.optimum import END_TOLERANCE, endpoint_optimum
+    from sensectl.preplanning.optimum import END_TOLERANCE
 
     config, problem, nlp = _setup("table1", "cre")
     straight = _straight(config, problem)
@@ -257,3 +298,76 @@ def test_an_endpoint_constrained_optimum_ends_there_and_is_bounded_by_the_free_o
     assert not nlp.violation(ctrl)
     free = max(solve(nlp, s, 300, 1e-9).value for s in starts)
     assert value < free
+
+
+#: The endpoint path keeps at least this fraction of keep_out from the markers on a fine grid
+#: (the constraint holds at the NLP's samples; seen: 0.9998 between them).
+ENDPOINT_KEEP_OUT_FRACTION = 0.98
+
+
+def _closest_approach(problem: PlanningProblem, ctrl: Array) -> float:
+    path = bspline.evaluate(ctrl, problem.knots, problem.degree, np.linspace(0.0, 1.0, 2000))
+    m = problem.markers
+    return float(np.hypot(path[:, None, 0] - m[None, :, 0], path[:, None, 1] - m[None, :, 1]).min())
+
+
+def test_an_endpoint_constrained_optimum_keeps_out_of_singular_markers() -> None:
+    """Bearings (singular at the markers, keep_out 0.5 m) and an end 0.8 m beside a marker: the
+    endpoint optimum keeps the radius, as the pre-plan does; without keep_out the same optimum
+    cuts inside it (seen: 0.33 m), so the radius is what holds the path off."""
+    scenario = load_scenario(ROOT / "scenarios" / "sensors.toml")
+    config = {s.markers.model: s for _, _, s in scenario.grid_points()}["bearing"].to_config()
+    target = np.array([0.0, -1.8])
+    approach = {}
+    for keep_out in (config.sensing.keep_out, 0.0):
+        cfg = dataclasses.replace(config, sensing=dataclasses.replace(config.sensing,
+                                                                      keep_out=keep_out))
+        problem = PlanningProblem.from_config(cfg)
+        q_hat = np.asarray(cfg.initial.estimate, dtype=float)
+        info = ekf.information(np.diag(np.asarray(cfg.initial.covariance, dtype=float)))
+        paths = seed_starts(cfg, problem, 0, 4).paths
+        value, ctrl = endpoint_optimum(problem, make_planner("cre"), q_hat, info, target, paths)
+        assert ctrl is not None and np.isfinite(value)
+        approach[keep_out] = _closest_approach(problem, ctrl)
+    keep_out = config.sensing.keep_out
+    assert approach[keep_out] >= ENDPOINT_KEEP_OUT_FRACTION * keep_out
+    assert approach[0.0] < ENDPOINT_KEEP_OUT_FRACTION * keep_out
+
+
+def test_every_solve_of_the_endpoint_optimum_is_the_preplans(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The endpoint optimum solves through :func:`solve` (its BLAS thread, keep-out, bound and
+    options), the end being its one extra constraint; and its result does not depend on the
+    process's BLAS threads."""
+    from threadpoolctl import threadpool_limits
+
+    from sensectl.preplanning import nlp as nlp_module
+    from sensectl.preplanning import optimum
+
+    config, problem, nlp = _setup("table1", "cre")
+    starts = [_straight(config, problem), _random(config, problem, 0)]
+    target = np.array([-2.875, -4.727])
+    calls: list[int] = []
+    guarded: list[bool] = []
+    real_solve, real_guard = optimum.solve, nlp_module._one_blas_thread
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        calls.append(len(kwargs.get("extra", ())))
+        return real_solve(*args, **kwargs)
+
+    def guard() -> Any:
+        guarded.append(True)
+        return real_guard()
+
+    monkeypatch.setattr(optimum, "solve", counting)
+    monkeypatch.setattr(nlp_module, "_one_blas_thread", guard)
+    results = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads, user_api="blas"):
+            results.append(endpoint_optimum(problem, nlp.planner, nlp.q_hat, nlp.info, target,
+                                            starts))
+    assert calls == [1] * (2 * len(starts)) and len(guarded) == len(calls)
+    assert results[0][1] is not None and results[1][1] is not None
+    assert results[0][0] == results[1][0]
+    np.testing.assert_array_equal(results[0][1], results[1][1])
