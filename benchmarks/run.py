@@ -41,7 +41,7 @@ import numpy as np  # noqa: E402
 from sensectl import simulate  # noqa: E402
 from sensectl.config import RunConfig  # noqa: E402
 from sensectl.core import information, kernels, sensors  # noqa: E402
-from sensectl.initial_paths import random_path, straight_path  # noqa: E402
+from sensectl.initial_paths import straight_path  # noqa: E402
 from sensectl.planners import PlanningProblem, law_step, make_planner  # noqa: E402
 
 Figures = dict[str, Any]
@@ -215,7 +215,7 @@ def preplan_figures(quick: bool) -> Figures:
     """The default pre-planner (the NLP) on Table I for CRE (one solve: the initial guess is the
     straight one), and the offline optimum with 8 starts (seed 0's random paths)."""
     from sensectl.preplanning import preplan
-    from sensectl.preplanning.optimum import offline_optimum, starts
+    from sensectl.preplanning.optimum import offline_optimum, seed_starts
 
     config = RunConfig()
     problem = PlanningProblem.from_config(config)
@@ -223,8 +223,7 @@ def preplan_figures(quick: bool) -> Figures:
     q_hat = np.asarray(config.initial.estimate, dtype=float)
     info = np.linalg.inv(np.diag(np.asarray(config.initial.covariance, dtype=float)))
     straight = straight_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M)
-    seed_path = random_path(q_hat, config.path, problem.knots, problem.T_inv, problem.M,
-                            simulate.streams(config.seed, 0)[0])
+    paths = seed_starts(config, problem, 0, 8).paths  # as run 0 draws them
     pre = preplan(problem, planner, straight, q_hat, info, straight)  # warm
     value = planner.objective(problem, pre.result, 0.0, info)
     assert value is not None
@@ -233,9 +232,6 @@ def preplan_figures(quick: bool) -> Figures:
         t0 = time.perf_counter()
         pre = preplan(problem, planner, straight, q_hat, info, straight)
         best_pre = min(best_pre, time.perf_counter() - t0)
-        rng = np.random.default_rng(np.random.SeedSequence(entropy=config.seed,
-                                                           spawn_key=(0, 3)))
-        paths = starts(config, problem, straight, seed_path, rng, 8)
         t0 = time.perf_counter()
         opt = offline_optimum(problem, planner, q_hat, info, paths, pre.result, value.value)
         best_opt = min(best_opt, time.perf_counter() - t0)
