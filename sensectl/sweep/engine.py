@@ -201,17 +201,32 @@ def execute(
         After ending the workers and removing the run being written: nothing partial is left.
     """
     progress = progress or SilentProgress()
-    meta = metadata or {}
     seeds = None if record is True else frozenset(record or ())
-    worker = functools.partial(record_in_worker, worker, meta, seeds=seeds)
+    worker = functools.partial(record_in_worker, worker, metadata or {}, seeds=seeds)
     report = ExecutionReport(total=len(tasks))
+    todo = _remaining(tasks, root, seeds, report, progress)
+    progress.start(report.total, report.skipped)
+    if not todo:
+        progress.stop()
+        return report
+    _Loop(root, make(), worker, todo, report, progress, max_attempts, poll).run()
+    return report
+
+
+def _remaining(
+    tasks: Sequence[Task], root: Path, seeds: frozenset[int] | None, report: ExecutionReport,
+    progress: Progress,
+) -> deque[Task]:
+    """The tasks to run: those without a readable ``summary.json``, and the finished ones that
+    lack the record asked for now (``seeds``: their seed indices; ``None``: every run). The
+    others are counted in ``report`` as skipped."""
     todo: deque[Task] = deque()
-    unrecorded: list[Task] = []  # finished, but without the record asked for now
+    unrecorded = 0  # finished, but without the record asked for now
     for task in tasks:
         row = _done_row(task, root, progress)
         if row is not None and (seeds is None or task.seed in seeds) and _lacks_record(
                 task.run_dir(root), row):
-            unrecorded.append(task)
+            unrecorded += 1
             row = None
         if row is None:
             todo.append(task)
@@ -219,77 +234,112 @@ def execute(
             report.skipped += 1
             _count(report, task, row)
     if unrecorded:
-        progress.note(f"recording {len(unrecorded)} finished run(s) that were run without "
+        progress.note(f"recording {unrecorded} finished run(s) that were run without "
                       f"their record (--record): running them again (the same numbers)")
-    progress.start(report.total, report.skipped)
-    if not todo:
-        progress.stop()
-        return report
+    return todo
 
-    suspects: deque[Task] = deque()  # lost with a broken pool: retried one at a time, alone
-    inflight: dict[Future[Outcome], Task] = {}
-    writing: Path | None = None
-    watch = FolderWatch(root) if root.is_dir() else None
-    executor = make()
-    broken = False  # the pool broke: take the in-flight futures' results, then restart
-    lost: list[Task] = []  # tasks lost with the current break
-    cancel = True
-    try:
-        while todo or suspects or inflight:
-            if not broken:
-                broken = _fill(executor, worker, todo, suspects, inflight)
-            if inflight:
-                for future in executor.wait(set(inflight), poll):
-                    task = inflight.pop(future)
-                    outcome, died = _outcome(executor, future, task, max_attempts)
-                    del future  # with its result: nothing but ``outcome`` holds it now
-                    if died:
-                        broken = True
-                        if outcome is None:  # retry it alone once the pool is rebuilt
-                            lost.append(task)
-                            suspects.append(replace(task, attempt=task.attempt + 1))
-                            report.retried += 1
-                            continue
-                        progress.note(f"warning: {task.label} killed its worker process on "
-                                      f"each of {max_attempts} attempts: marked failed")
-                    assert outcome is not None
-                    if watch is not None and not watch.intact():
-                        raise _gone(watch, report)
-                    writing = task.run_dir(root)
-                    try:
-                        row = write_run(root, task, outcome, progress=progress)
-                    except OSError as exc:
-                        if watch is not None and not watch.intact():
-                            raise _gone(watch, report) from exc
-                        raise _write_stopped(exc, writing, report) from exc
-                    writing = None
-                    del outcome
-                    report.ran += 1
-                    _count(report, task, row)
-                    progress.advance(task, str(row.get("status")))
-            if broken and not inflight:
-                if lost:
-                    labels = ", ".join(t.label for t in lost)
-                    progress.note(
-                        f"warning: a worker process died; rebuilding the pool and retrying the "
-                        f"{len(lost)} run(s) in flight one at a time ({labels})"
-                    )
-                    lost = []
-                executor.restart()
-                broken = False
-        cancel = False
-    except ExecutorLost as exc:
-        raise SweepStopped(str(exc), "cluster", report.skipped + report.ran,
-                           report.total) from exc
-    finally:
-        executor.close(cancel=cancel)
+
+class _Loop:
+    """One execution: submit, collect, write, and recover from a broken pool.
+
+    ``todo`` runs up to the executor's capacity; a task lost with a broken pool becomes a
+    *suspect*, retried alone once the pool is rebuilt (:meth:`_recover`). ``writing`` is the run
+    folder being written, removed if the loop stops before its ``summary.json``.
+    """
+
+    def __init__(
+        self, root: Path, executor: Executor, worker: Callable[[Task], Outcome],
+        todo: deque[Task], report: ExecutionReport, progress: Progress, max_attempts: int,
+        poll: float,
+    ) -> None:
+        self.root, self.executor, self.worker = root, executor, worker
+        self.todo, self.report, self.progress = todo, report, progress
+        self.max_attempts, self.poll = max_attempts, poll
+        self.suspects: deque[Task] = deque()  # lost with a broken pool: retried alone
+        self.inflight: dict[Future[Outcome], Task] = {}
+        self.lost: list[Task] = []  # tasks lost with the current break
+        self.broken = False  # the pool broke: take the in-flight results, then restart
+        self.writing: Path | None = None
+        self.watch = FolderWatch(root) if root.is_dir() else None
+
+    def run(self) -> None:
+        """Until every task is written (or a fault stops the loop: nothing partial is left)."""
+        cancel = True
+        try:
+            while self.todo or self.suspects or self.inflight:
+                if not self.broken:
+                    self.broken = _fill(self.executor, self.worker, self.todo, self.suspects,
+                                        self.inflight)
+                if self.inflight:
+                    for future in self.executor.wait(set(self.inflight), self.poll):
+                        self._collect(future)
+                if self.broken and not self.inflight:
+                    self._recover()
+            cancel = False
+        except ExecutorLost as exc:
+            raise SweepStopped(str(exc), "cluster", self.report.skipped + self.report.ran,
+                               self.report.total) from exc
+        finally:
+            self._close(cancel)
+
+    def _collect(self, future: Future[Outcome]) -> None:
+        """Take one finished future: write its outcome, or queue its task for a retry."""
+        task = self.inflight.pop(future)
+        outcome, died = _outcome(self.executor, future, task, self.max_attempts)
+        del future  # with its result: nothing but ``outcome`` holds it now
+        if died:
+            self.broken = True
+            if outcome is None:  # retry it alone once the pool is rebuilt
+                self.lost.append(task)
+                self.suspects.append(replace(task, attempt=task.attempt + 1))
+                self.report.retried += 1
+                return
+            self.progress.note(f"warning: {task.label} killed its worker process on each of "
+                               f"{self.max_attempts} attempts: marked failed")
+        assert outcome is not None
+        self._write(task, outcome)
+
+    def _write(self, task: Task, outcome: Outcome) -> None:
+        """Write one run (``summary.json`` last) and count it; a write fault stops the loop
+        with the finished runs kept."""
+        watch = self.watch
+        if watch is not None and not watch.intact():
+            raise _gone(watch, self.report)
+        self.writing = task.run_dir(self.root)
+        try:
+            row = write_run(self.root, task, outcome, progress=self.progress)
+        except OSError as exc:
+            if watch is not None and not watch.intact():
+                raise _gone(watch, self.report) from exc
+            raise _write_stopped(exc, self.writing, self.report) from exc
+        self.writing = None
+        self.report.ran += 1
+        _count(self.report, task, row)
+        self.progress.advance(task, str(row.get("status")))
+
+    def _recover(self) -> None:
+        """Rebuild a broken pool once its in-flight results are in, saying which runs retry."""
+        if self.lost:
+            labels = ", ".join(t.label for t in self.lost)
+            self.progress.note(
+                f"warning: a worker process died; rebuilding the pool and retrying the "
+                f"{len(self.lost)} run(s) in flight one at a time ({labels})"
+            )
+            self.lost = []
+        self.executor.restart()
+        self.broken = False
+
+    def _close(self, cancel: bool) -> None:
+        """End the executor (cancelling what runs when the loop stopped early), remove a run
+        left half-written, stop watching and the progress."""
+        self.executor.close(cancel=cancel)
+        writing, watch = self.writing, self.watch
         if (writing is not None and (watch is None or watch.intact())
                 and not (writing / results.RUN_SUMMARY).exists()):
             shutil.rmtree(writing, ignore_errors=True)
         if watch is not None:
             watch.close()
-        progress.stop()
-    return report
+        self.progress.stop()
 
 
 def _gone(watch: FolderWatch, report: ExecutionReport) -> SweepStopped:
