@@ -300,35 +300,9 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     loop = Loop.of(config, planner)
     problem = loop.problem
     rng_path, rng_act, rng_meas = streams(config.seed, seed)
-    n_markers = problem.markers.shape[0]
-    log = RunLog(n_markers, problem.n_ctrl)
-
-    q_hat0 = np.asarray(config.initial.estimate, dtype=float)
-    P0 = np.diag(np.asarray(config.initial.covariance, dtype=float))
-    # Every planner draws the seed's random path, so the streams stay aligned across planners.
-    # A path the budget cannot pay for ends the run only where it is used.
-    uses_random = loop.planner.initial_path(config.path) == "random"
-    ctrl_random: FloatArray | None
-    try:
-        ctrl_random = random_path(
-            q_hat0, config.path, problem.knots, problem.T_inv, problem.M, rng_path
-        )
-    except InfeasibleBudget:
-        if uses_random:
-            raise
-        ctrl_random = None
-    straight = straight_path(q_hat0, config.path, problem.knots, problem.T_inv, problem.M)
-    if uses_random:
-        assert ctrl_random is not None
-        initial_ctrl = ctrl_random
-    else:
-        initial_ctrl = straight
-    state = LoopState(
-        t=0.0, s=0.0, k=0, q=np.asarray(config.initial.state, dtype=float),
-        belief=Belief(q_hat0.copy(), P0.copy()), P_cons=P0.copy(), P_act=P0.copy(),
-        ctrl=initial_ctrl.copy(), energy_spent=0.0, u=np.zeros(2),
-        z=np.full(n_markers, math.nan), coherency=np.zeros(3), min_speed=math.inf,
-    )  # fmt: skip
+    log = RunLog(problem.markers.shape[0], problem.n_ctrl)
+    straight, ctrl_random, initial_ctrl = _initial_guesses(loop, rng_path)
+    state = _initial_state(config, initial_ctrl, problem.markers.shape[0])
     status, reason = "ok", ""
     preplanned_ctrl = initial_ctrl.copy()  # replaced when pre-planning completes
     method, note, preplan_value, optimum = "", "", math.nan, None
@@ -344,26 +318,10 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
                 loop, config, seed, straight, ctrl_random, state0, preplanned_ctrl
             )
             _record(log, state)
-            time_cap = config.simulation.time_cap
-            while state.s < 1.0:
-                if state.t >= time_cap - 1e-12:
-                    status = "timeout"
-                    reason = f"time cap {time_cap:g} s reached at s = {state.s:.4f}"
-                    break
-                state, reason = advance(
-                    loop, state, rng_act.standard_normal((2,)),
-                    rng_meas.standard_normal((n_markers,)), log,
-                )  # fmt: skip
-                if reason:
-                    status = "diverged"
-                    break
-                _record(log, state)
     except (np.linalg.LinAlgError, FloatingPointError) as exc:
-        status, reason = "diverged", (
-            f"{type(exc).__name__} at t = {state.t:.3f} s ({exc}): a matrix of the run is not "
-            "finite or singular (e.g. the planner's predicted information: eq. (7)'s fixed-step "
-            "RK4 is unstable for a large heading noise, raise planner.horizon_steps)"
-        )
+        status, reason = "diverged", _numerical_reason(exc, state.t)
+    if status == "ok":
+        state, status, reason = _drive(loop, state, log, rng_act, rng_meas)
 
     timeseries = log.timeseries()
     replanning = timeseries["energy"] < (1.0 - FINAL_PLAN_FRACTION) * problem.energy_budget
@@ -390,6 +348,81 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         energy_budget=problem.energy_budget,
         optimum=optimum.table if optimum else None,
         optimum_ctrl=optimum.ctrl.copy() if optimum else None,
+    )
+
+
+def _initial_guesses(
+    loop: Loop, rng_path: np.random.Generator
+) -> tuple[FloatArray, FloatArray | None, FloatArray]:
+    """The straight guess, the seed's random path (``None`` when the budget cannot pay for it
+    and the planner does not use it) and the planner's initial guess, each (N, 2).
+
+    Every planner draws the seed's random path, so the streams stay aligned across planners;
+    a random path the budget cannot pay for ends only the runs that use it
+    (:class:`~sensectl.initial_paths.InfeasibleBudget` propagates there)."""
+    config, problem = loop.config, loop.problem
+    q_hat0 = np.asarray(config.initial.estimate, dtype=float)
+    uses_random = loop.planner.initial_path(config.path) == "random"
+    ctrl_random: FloatArray | None
+    try:
+        ctrl_random = random_path(
+            q_hat0, config.path, problem.knots, problem.T_inv, problem.M, rng_path
+        )
+    except InfeasibleBudget:
+        if uses_random:
+            raise
+        ctrl_random = None
+    straight = straight_path(q_hat0, config.path, problem.knots, problem.T_inv, problem.M)
+    if uses_random:
+        assert ctrl_random is not None
+        return straight, ctrl_random, ctrl_random
+    return straight, ctrl_random, straight
+
+
+def _initial_state(config: RunConfig, ctrl: FloatArray, n_markers: int) -> LoopState:
+    """The loop at t0: the true state, the belief (q_hat0, P0) in all three covariances, the
+    initial guess ``ctrl`` (N, 2, copied)."""
+    q_hat0 = np.asarray(config.initial.estimate, dtype=float)
+    P0 = np.diag(np.asarray(config.initial.covariance, dtype=float))
+    return LoopState(
+        t=0.0, s=0.0, k=0, q=np.asarray(config.initial.state, dtype=float),
+        belief=Belief(q_hat0.copy(), P0.copy()), P_cons=P0.copy(), P_act=P0.copy(),
+        ctrl=ctrl.copy(), energy_spent=0.0, u=np.zeros(2),
+        z=np.full(n_markers, math.nan), coherency=np.zeros(3), min_speed=math.inf,
+    )  # fmt: skip
+
+
+def _drive(
+    loop: Loop, state: LoopState, log: RunLog, rng_act: np.random.Generator,
+    rng_meas: np.random.Generator,
+) -> tuple[LoopState, str, str]:
+    """The robot on its way, from the pre-planned ``state`` to s = 1: one :func:`advance` per
+    step, each row recorded in ``log``. Returns the last state, the status (``ok``,
+    ``timeout``, ``diverged``) and the reason ("" when ok)."""
+    time_cap = loop.config.simulation.time_cap
+    n_markers = loop.problem.markers.shape[0]
+    try:
+        while state.s < 1.0:
+            if state.t >= time_cap - 1e-12:
+                return state, "timeout", f"time cap {time_cap:g} s reached at s = {state.s:.4f}"
+            state, reason = advance(
+                loop, state, rng_act.standard_normal((2,)),
+                rng_meas.standard_normal((n_markers,)), log,
+            )  # fmt: skip
+            if reason:
+                return state, "diverged", reason
+            _record(log, state)
+    except (np.linalg.LinAlgError, FloatingPointError) as exc:
+        return state, "diverged", _numerical_reason(exc, state.t)
+    return state, "ok", ""
+
+
+def _numerical_reason(exc: Exception, t: float) -> str:
+    """Why a run diverged on a linear-algebra or floating-point error at time ``t``."""
+    return (
+        f"{type(exc).__name__} at t = {t:.3f} s ({exc}): a matrix of the run is not finite or "
+        "singular (e.g. the planner's predicted information: eq. (7)'s fixed-step RK4 is "
+        "unstable for a large heading noise, raise planner.horizon_steps)"
     )
 
 
