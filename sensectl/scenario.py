@@ -16,6 +16,7 @@ from here alone. Layering: this module imports :mod:`sensectl.config` and the th
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -77,6 +78,15 @@ __all__ = [
     "parse_scenario",
     "scenario_json_schema",
 ]
+
+#: The digest rule's version (:func:`scenario_digest`). It is hashed with the values, so a bump
+#: changes every digest: bump it when a default changes what it means (a folder written under
+#: the old default must not resume silently), unless the changed parameter takes a new name.
+#: Version 1 hashed every resolved value, defaults included (:func:`legacy_digest`).
+DIGEST_VERSION = 2
+#: What the digest leaves out: what is run, not how many or by which planners, nor what is
+#: recorded (``seeds``, ``planners`` and ``simulation.record``).
+_NOT_DIGESTED = (("seeds",), ("planners",), ("simulation", "record"))
 
 #: Relative tolerance of "planner.period is an integer multiple of simulation.dt": decimal
 #: periods such as 0.03 / 0.01 = 2.9999999999999996 must pass, 0.015 / 0.01 must not.
@@ -251,24 +261,99 @@ class Scenario(BaseModel):
         return self.model_dump(mode="json")
 
     def digest(self) -> str:
-        """sha256 hex of the canonical JSON of :meth:`resolved` without ``seeds``/``planners``
-        (and ``simulation.record``, which chooses what is written, not what is run).
+        """The key under which a results folder holds this scenario (resume or refusal): the
+        sha256 hex of the values that differ from this version's defaults
+        (:func:`scenario_digest`), so that a sensectl that adds a parameter with a default keeps
+        every existing folder's digest, and a value written out equal to its default is the
+        same scenario as one left out."""
+        return scenario_digest(self.resolved(), _default_document())
 
-        Keys are sorted, except the sweep's, whose order defines the grid (and so the point
-        labels): it enters as a list of [key, values] pairs.
-        """
-        doc = self.resolved()
-        del doc["seeds"], doc["planners"]
-        doc["simulation"].pop("record", None)  # what is recorded, not what is run
-        doc["sweep"] = [[key, values] for key, values in doc["sweep"].items()]
-        blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
-                          allow_nan=False)
-        return hashlib.sha256(blob.encode("utf-8")).hexdigest()
+    def legacy_digest(self) -> str:
+        """The digest by rule version 1 (every resolved value, defaults included), which folders
+        written before version 2 hold: a sweep resumes such a folder too and rewrites its
+        manifest with :meth:`digest` (:func:`legacy_digest`)."""
+        return legacy_digest(self.resolved())
 
     # ---- helpers ----------------------------------------------------------------------------
 
     def _point(self, values: Mapping[str, Any]) -> Scenario:
         return parse_scenario(point_data(self.resolved(), values), source="sweep point")
+
+
+# --------------------------------------------------------------------------------------------
+# The digest
+# --------------------------------------------------------------------------------------------
+
+
+def scenario_digest(resolved: Mapping[str, Any], defaults: Mapping[str, Any]) -> str:
+    """sha256 hex of a resolved scenario's departures from ``defaults`` (the resolved scenario
+    of defaults alone, from the same version), rule :data:`DIGEST_VERSION`.
+
+    What enters: ``name`` always (it has no default); every other top-level value and every
+    section field whose canonical JSON differs from its default's (so ``-0.0`` is not ``0.0``,
+    and a section all at its defaults leaves no trace); never ``seeds``, ``planners`` or
+    ``simulation.record``. The sweep enters as a list of [key, values] pairs, in file order
+    (the order defines the grid and so the point labels); other keys are sorted.
+
+    The contract that makes this safe across versions: a new parameter's default reproduces
+    the behaviour before it, so a folder written before it existed holds the same scenario
+    (its digest does not change); a default that changes what it means must come with a new
+    parameter name or a bump of :data:`DIGEST_VERSION`, or a folder run under the old default
+    would resume under the new one.
+    """
+    doc, base = _digestible(resolved), _digestible(defaults)
+    kept: dict[str, Any] = {"digest_version": DIGEST_VERSION, "name": doc.pop("name")}
+    for key, value in doc.items():
+        default = base.get(key)
+        if isinstance(value, dict) and isinstance(default, dict):
+            fields = {k: v for k, v in value.items()
+                      if k not in default or _canonical(v) != _canonical(default[k])}
+            if fields:
+                kept[key] = fields
+        elif key not in base or _canonical(value) != _canonical(default):
+            kept[key] = value
+    return _sha256(kept)
+
+
+def legacy_digest(resolved: Mapping[str, Any]) -> str:
+    """sha256 hex of every value of a resolved scenario, defaults included (rule version 1,
+    before :data:`DIGEST_VERSION` 2): what the manifests of older folders hold."""
+    return _sha256(_digestible(resolved))
+
+
+def _digestible(resolved: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of ``resolved`` without what the digest leaves out, the sweep as [key, values]
+    pairs (its order is the grid's)."""
+    doc = json.loads(json.dumps(resolved))
+    for path in _NOT_DIGESTED:
+        *sections, key = path
+        table = doc
+        for section in sections:
+            table = table.get(section, {})
+        table.pop(key, None)
+    doc["sweep"] = [[key, values] for key, values in doc.get("sweep", {}).items()]
+    return dict(doc)
+
+
+def _canonical(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+                      allow_nan=False)
+
+
+def _sha256(doc: Mapping[str, Any]) -> str:
+    return hashlib.sha256(_canonical(doc).encode("utf-8")).hexdigest()
+
+
+@functools.cache
+def _defaults_json() -> str:
+    return json.dumps(Scenario(name="defaults").resolved())
+
+
+def _default_document() -> dict[str, Any]:
+    """The resolved scenario of defaults alone (a fresh copy; its ``name`` is a placeholder,
+    never compared)."""
+    doc: dict[str, Any] = json.loads(_defaults_json())
+    return doc
 
 
 # --------------------------------------------------------------------------------------------

@@ -101,7 +101,8 @@ def run_sweep(
 
     Checks the folder before creating anything, connects to a Dask scheduler (when one is asked
     for and some run remains), takes the folder lock, checks the digest (refusing or, with
-    ``force``, clearing), writes ``manifest.json``, runs the remaining tasks, rebuilds
+    ``force``, clearing; a folder holding the scenario's legacy digest resumes and its manifest
+    gets the current one), writes ``manifest.json``, runs the remaining tasks, rebuilds
     ``summary.parquet`` and completes the manifest. ``make`` builds the executor (default: the
     request's); ``worker`` runs one task in a worker (a top-level, picklable callable: tests
     pass one that injects faults).
@@ -139,7 +140,8 @@ def run_sweep(
             raise OutputFolderError(f"cannot write {exc.filename or root}: "
                                     f"{os_error_fact(exc)}") from exc
         stack.callback(lock.release)
-        previous = check_folder(root, digest, layout, force=request.force)
+        previous = check_folder(root, digest, layout, force=request.force,
+                                legacy=(scenario.legacy_digest(),))
         if previous is not None:
             note_other_environment(root, previous, progress)
         remove_stale_temporaries(root)

@@ -218,12 +218,16 @@ class FolderWatch:
         self.close()
 
 
-def check_folder(root: Path, digest: str, layout: Layout, *, force: bool) -> dict[str, Any] | None:
+def check_folder(
+    root: Path, digest: str, layout: Layout, *, force: bool, legacy: Sequence[str] = ()
+) -> dict[str, Any] | None:
     """Check that ``root`` holds nothing but this scenario; with ``force``, clear other results.
 
     Returns the previous manifest when the folder holds this scenario (resume), else ``None``.
-    Raises :class:`FolderMismatchError` for a folder holding another digest or layout (without
-    force).
+    A manifest holding one of the ``legacy`` digests (this scenario's digest by an earlier rule,
+    :meth:`~sensectl.scenario.Scenario.legacy_digest`) holds this scenario too; the manifest
+    the sweep writes next holds ``digest``. Raises :class:`FolderMismatchError` for a folder
+    holding another digest or layout (without force).
     """
     manifest = results.read_manifest(root)
     has_runs = (root / results.RUNS).exists()
@@ -231,7 +235,7 @@ def check_folder(root: Path, digest: str, layout: Layout, *, force: bool) -> dic
         return None
     if manifest is not None:
         same_layout = manifest.get("layout", layout) == layout
-        if manifest.get("digest") == digest and same_layout:
+        if manifest.get("digest") in (digest, *legacy) and same_layout:
             return manifest
     if not force:
         layouts = None
@@ -239,7 +243,7 @@ def check_folder(root: Path, digest: str, layout: Layout, *, force: bool) -> dic
             state = "damaged" if (root / results.MANIFEST).exists() else "missing"
             what = (f"runs of an unknown scenario ({root / results.MANIFEST} is {state}, so "
                     "which scenario they belong to cannot be checked)")
-        elif manifest.get("digest") != digest:
+        elif manifest.get("digest") not in (digest, *legacy):
             what = (f"results of a different scenario (digest {str(manifest.get('digest'))[:12]}, "
                     f"this one {digest[:12]})")
         else:

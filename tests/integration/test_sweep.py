@@ -139,6 +139,29 @@ def test_resume_finishes_only_missing_runs(reference: Path, tmp_path: Path) -> N
     assert mtimes(out) == before
 
 
+def test_a_folder_of_the_previous_digest_rule_resumes_and_gets_the_new_digest(
+    reference: Path, tmp_path: Path
+) -> None:
+    """A folder whose manifest holds the scenario's digest by rule version 1 (every resolved
+    value: what sensectl wrote before) resumes: nothing redone, the manifest rewritten with
+    the current digest, the earlier invocation in its history."""
+    out = tmp_path / "legacy"
+    shutil.copytree(reference, out)
+    scenario = load_scenario(QUICK)
+    manifest = json.loads((out / results.MANIFEST).read_text())
+    manifest["digest"] = scenario.legacy_digest()
+    (out / results.MANIFEST).write_text(json.dumps(manifest))
+    before = mtimes(out)
+
+    again = sweep(out, "--jobs", "1")
+    assert again.exit_code == 0, again.output
+    assert "all 6 runs already done" in again.stderr
+    assert mtimes(out) == before
+    rewritten = json.loads((out / results.MANIFEST).read_text())
+    assert rewritten["digest"] == scenario.digest() != scenario.legacy_digest()
+    assert len(rewritten["history"]) == len(manifest["history"]) + 1
+
+
 def test_different_scenario_is_refused_unless_force(reference: Path, tmp_path: Path) -> None:
     out = tmp_path / "other"
     shutil.copytree(reference, out)

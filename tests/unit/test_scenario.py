@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import copy
 import dataclasses
+import hashlib
 import importlib
 import json
 import pickle
@@ -15,12 +16,15 @@ from typing import Any
 import pytest
 from pydantic import BaseModel
 
+from sensectl import scenario as scenario_module
 from sensectl.config import DEFAULT_PLANNERS, PLANNER_NAMES, RunConfig
 from sensectl.scenario import (
     Scenario,
     ScenarioError,
+    legacy_digest,
     load_scenario,
     parse_scenario,
+    scenario_digest,
     scenario_json_schema,
 )
 
@@ -214,6 +218,71 @@ def test_digest_is_sha256_hex_and_ignores_seeds_and_planners() -> None:
 def test_digest_is_sensitive_to_everything_else(overrides: dict[str, Any]) -> None:
     base = parse_scenario(table1_dict())
     assert base.with_overrides(overrides).digest() != base.digest()
+
+
+def _upgraded(doc: dict[str, Any], value: Any) -> dict[str, Any]:
+    """``doc`` as a later sensectl resolves it: with a new [robot] field, a new section and a
+    new top-level field, each at ``value``."""
+    doc = copy.deepcopy(doc)
+    doc["robot"]["new_field"] = value
+    doc["new_section"] = {"new_field": value}
+    doc["new_top_level"] = value
+    return doc
+
+
+def test_a_parameter_added_with_its_default_keeps_every_digest() -> None:
+    """An upgrade that adds parameters with defaults (which reproduce the behaviour before them)
+    keeps the digest of a folder written before: hashed with and without the default-valued
+    entries, in both the scenario and the defaults, the digest is the same. Set to another
+    value, the new parameter changes it. (The full-resolved rule, version 1, failed this.)"""
+    for stem in SHIPPED:
+        base = load_scenario(SCENARIOS / f"{stem}.toml")
+        doc, defaults = base.resolved(), scenario_module._default_document()
+        upgraded_defaults = _upgraded(defaults, 0.25)
+        assert scenario_digest(_upgraded(doc, 0.25), upgraded_defaults) == base.digest(), stem
+        assert scenario_digest(_upgraded(doc, 0.5), upgraded_defaults) != base.digest(), stem
+        assert legacy_digest(_upgraded(doc, 0.25)) != base.legacy_digest(), stem
+
+
+def test_a_value_written_equal_to_its_default_is_the_same_scenario() -> None:
+    defaults = RunConfig()
+    omitted = parse_scenario({"name": "s"})
+    explicit = parse_scenario({"name": "s", "seed": defaults.seed,
+                               "robot": {"speed": defaults.robot.speed},
+                               "planner": {"gain_coherency": defaults.planner.gain_coherency},
+                               "sweep": {}})
+    assert explicit.digest() == omitted.digest()
+    assert explicit.legacy_digest() == omitted.legacy_digest()
+    moved = parse_scenario({"name": "s", "robot": {"speed": 2.0 * defaults.robot.speed}})
+    assert moved.digest() != omitted.digest()
+    # the name always counts, default-valued or not
+    assert parse_scenario({"name": "t"}).digest() != omitted.digest()
+
+
+def test_a_digest_version_bump_changes_every_digest(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The way out for a default that changes meaning: the version enters the hash."""
+    digests = {stem: load_scenario(SCENARIOS / f"{stem}.toml").digest() for stem in SHIPPED}
+    monkeypatch.setattr(scenario_module, "DIGEST_VERSION", scenario_module.DIGEST_VERSION + 1)
+    for stem, digest in digests.items():
+        assert load_scenario(SCENARIOS / f"{stem}.toml").digest() != digest, stem
+
+
+def _version_1_digest(scenario: Scenario) -> str:
+    """Scenario.digest as it was before DIGEST_VERSION 2 (sensectl <= 4d83e37), verbatim."""
+    doc = scenario.resolved()
+    del doc["seeds"], doc["planners"]
+    doc["simulation"].pop("record", None)
+    doc["sweep"] = [[key, values] for key, values in doc["sweep"].items()]
+    blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+                      allow_nan=False)
+    return hashlib.sha256(blob.encode("utf-8")).hexdigest()
+
+
+@pytest.mark.parametrize("stem", SHIPPED)
+def test_the_legacy_digest_is_the_one_older_folders_hold(stem: str) -> None:
+    scenario = load_scenario(SCENARIOS / f"{stem}.toml")
+    assert scenario.legacy_digest() == _version_1_digest(scenario)
+    assert scenario.digest() != scenario.legacy_digest()
 
 
 def test_digest_depends_on_sweep_key_order_because_labels_do() -> None:
