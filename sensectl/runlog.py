@@ -10,7 +10,7 @@ columns once, at the end of the run.
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,13 +79,11 @@ class RunLog:
         is the step row's of the same ``t`` (not repeated)."""
         self._plan.add(t, ctrl_before, cost, energy_left, _NO_MATRIX if matrix is None else matrix)
 
-    def step_row(
-        self, t: float, s: float, q: FloatArray, belief: Belief, P_cons: FloatArray,
-        P_act: FloatArray, coherency: FloatArray, z: FloatArray, u: FloatArray, energy: float,
-    ) -> None:  # fmt: skip
+    def step_row(self, step: StepView) -> None:
         """One simulation step (row 0 is t0): truth, the three covariances, the coherency
         error (3,), the measurements (m,), the wheel speeds (2,) and the energy spent."""
-        self._steps.add(t, s, q, belief.mean, belief.cov, P_cons, P_act, coherency, z, u, energy)
+        self._steps.add(step.t, step.s, step.q, step.belief.mean, step.belief.cov, step.P_cons,
+                        step.P_act, step.coherency, step.z, step.u, step.energy_spent)
 
     # ---- tables ----------------------------------------------------------------------------
 
@@ -160,6 +158,31 @@ def _belief_columns(mean: FloatArray, cov: FloatArray) -> dict[str, FloatArray]:
 def _finite(*arrays: FloatArray) -> bool:
     """All entries finite (a sum is NaN or infinite as soon as one entry is)."""
     return math.isfinite(sum(float(a.sum()) for a in arrays))
+
+
+class StepView(Protocol):
+    """What a time-series row reads of the loop's state (``simulate.LoopState`` is one)."""
+
+    @property
+    def t(self) -> float: ...
+    @property
+    def s(self) -> float: ...
+    @property
+    def q(self) -> FloatArray: ...  # (3,) the true state
+    @property
+    def belief(self) -> Belief: ...
+    @property
+    def P_cons(self) -> FloatArray: ...  # (3, 3)
+    @property
+    def P_act(self) -> FloatArray: ...  # (3, 3)
+    @property
+    def coherency(self) -> FloatArray: ...  # (3,)
+    @property
+    def z(self) -> FloatArray: ...  # (m,)
+    @property
+    def u(self) -> FloatArray: ...  # (2,)
+    @property
+    def energy_spent(self) -> float: ...
 
 
 class RunEnd(NamedTuple):

@@ -284,10 +284,7 @@ def _singularity(problem: PlanningProblem, state: LoopState) -> str:
 
 
 def _record(log: RunLog, state: LoopState) -> None:
-    log.step_row(
-        state.t, state.s, state.q, state.belief, state.P_cons, state.P_act, state.coherency,
-        state.z, state.u, state.energy_spent,
-    )  # fmt: skip
+    log.step_row(state)
 
 
 def run(config: RunConfig, planner: str, seed: int) -> RunResult:

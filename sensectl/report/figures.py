@@ -26,7 +26,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import matplotlib
 import matplotlib.style as mplstyle
@@ -391,78 +391,108 @@ def fig1(traces: Sequence[RunTrace], markers: FloatArray, degree: int, width: fl
     """
     data: list[pd.DataFrame] = []
     with _style():
-        n = max(len(traces), 1)
-        narrow = width < NARROW
-        legend_ax: Axes | None = None
-        if narrow:
-            cols = min(n, 2)
-            rows = math.ceil(n / cols)
-            spare = rows * cols > n  # an empty slot in the grid takes the legend
-            traj_h, time_h = 1.75 * rows, 3.5
-            fig = _new_figure(width, traj_h + time_h + (0.3 if spare else 0.9))
-            top, bottom = _pair(fig, 2, 1, height_ratios=[traj_h, time_h])
-            grid = np.atleast_2d(top.subplots(rows, cols, squeeze=False))
-            traj_axes = list(grid.ravel())
-            for extra in traj_axes[n:]:
-                extra.set_axis_off()
-            if spare:
-                legend_ax = traj_axes[-1]
-            time_axes = bottom.subplots(4, 1, sharex=True, height_ratios=[1, 1, 1, 1.5])
-        else:
-            height = max(1.95 * n, 5.0) + 0.6
-            fig = _new_figure(width, height)
-            left, right = _pair(fig, 1, 2, width_ratios=[1.0, 1.15])
-            traj_axes = list(np.atleast_1d(left.subplots(n, 1, squeeze=False)[:, 0]))
-            time_axes = right.subplots(4, 1, sharex=True, height_ratios=[1, 1, 1, 1.5])
-        err_axes, lam_ax = time_axes[:3], time_axes[3]
+        layout = _fig1_layout(width, max(len(traces), 1))
         planner_handles: list[Line2D] = []
         for i, trace in enumerate(traces):
             color = palette.planner_color(trace.planner)
             style = _style_of(i)
-            _trajectory_panel(traj_axes[i], trace, markers, degree, data)
+            _trajectory_panel(layout.trajectories[i], trace, markers, degree, data)
             planner_handles.append(Line2D([], [], color=color, ls=style, lw=1.2))
-            ts = trace.timeseries
-            if ts is None or ts.empty:
-                continue
-            t = ts["t"].to_numpy(float)
-            errors = {"e_x": (ts["x_hat"] - ts["x"]).to_numpy(float),
-                      "e_y": (ts["y_hat"] - ts["y"]).to_numpy(float),
-                      "e_theta": wrap((ts["theta_hat"] - ts["theta"]).to_numpy(float))}
-            for ax, (name, err) in zip(err_axes, errors.items(), strict=True):
-                ax.plot(t, err, color=color, ls=style, lw=0.8)
-                data.append(_rows("error", name, trace.planner, trace.seed, t, err))
-            lam = ts["info_lambda_min"].to_numpy(float)
-            lam_ax.plot(t, lam, color=color, ls=style, lw=1.2)
-            data.append(_rows("lambda_min", "consistent", trace.planner, trace.seed, t, lam))
-            if "filter_info_lambda_min" in ts:
-                filt = ts["filter_info_lambda_min"].to_numpy(float)
-                if not np.allclose(filt, lam, rtol=SAME_CURVE_RTOL, atol=0.0, equal_nan=True):
-                    lam_ax.plot(t, filt, color=color, ls=":", lw=0.9)
-                    data.append(_rows("lambda_min", "filter", trace.planner, trace.seed, t,
-                                      filt))
-        for ax, label in zip(err_axes, (r"$\hat{x} - x$ [m]", r"$\hat{y} - y$ [m]",
-                                         r"$\hat{\theta} - \theta$ [rad]"), strict=True):
-            ax.set_ylabel(label)
-            ax.grid(True)
-            ax.axhline(0.0, color=palette.FIGURE_ZERO, lw=0.4)
-        err_axes[0].set_title("estimation error")
-        lam_ax.set_xlabel("t [s]")
-        lam_ax.set_ylabel(r"$\lambda_{\min}(P^{-1})$")
-        lam_ax.set_title(r"$\lambda_{\min}(P^{-1})$, consistent (dotted: the filter's own)")
-        lam_ax.grid(True)
+            _fig1_time_series(layout, trace, color, style, data)
+        _fig1_time_axes(layout)
         if planner_handles:
-            lam_ax.legend(planner_handles, [t.planner for t in traces], loc="best",
-                          ncol=1 if len(traces) <= 3 else 2)
+            layout.lam.legend(planner_handles, [t.planner for t in traces], loc="best",
+                              ncol=1 if len(traces) <= 3 else 2)
         handles, labels = _role_handles()
-        if legend_ax is not None:
-            legend = legend_ax.legend(handles, labels, loc="center", borderaxespad=0.0)
+        if layout.legend is not None:
+            legend = layout.legend.legend(handles, labels, loc="center", borderaxespad=0.0)
             legend.set_in_layout(False)  # the slot's size, not the legend's, sets the layout
         else:
-            _legend_below(fig, handles, labels, 4 if not narrow else 2)
+            _legend_below(layout.fig, handles, labels, 2 if layout.narrow else 4)
         if title:
-            fig.suptitle(title)
+            layout.fig.suptitle(title)
+        fig = layout.fig
     frame = pd.concat(data, ignore_index=True) if data else _rows("", "", "", 0, [], [])
     return Plot(fig, frame)
+
+
+class _Fig1Layout(NamedTuple):
+    """Fig. 1's figure and axes: a trajectory panel per planner, three error panels and the
+    lambda_min panel; ``legend`` the empty grid slot that takes the legend (narrow figures)."""
+
+    fig: Figure
+    trajectories: list[Axes]
+    errors: Sequence[Axes]
+    lam: Axes
+    legend: Axes | None
+    narrow: bool
+
+
+def _fig1_layout(width: float, n: int) -> _Fig1Layout:
+    """Wide (>= :data:`NARROW` in): the ``n`` trajectories left, the time panels right; narrow:
+    the trajectories in a grid of two columns above the time panels."""
+    legend_ax: Axes | None = None
+    narrow = width < NARROW
+    if narrow:
+        cols = min(n, 2)
+        rows = math.ceil(n / cols)
+        spare = rows * cols > n  # an empty slot in the grid takes the legend
+        traj_h, time_h = 1.75 * rows, 3.5
+        fig = _new_figure(width, traj_h + time_h + (0.3 if spare else 0.9))
+        top, bottom = _pair(fig, 2, 1, height_ratios=[traj_h, time_h])
+        grid = np.atleast_2d(top.subplots(rows, cols, squeeze=False))
+        traj_axes = list(grid.ravel())
+        for extra in traj_axes[n:]:
+            extra.set_axis_off()
+        if spare:
+            legend_ax = traj_axes[-1]
+        time_axes = bottom.subplots(4, 1, sharex=True, height_ratios=[1, 1, 1, 1.5])
+    else:
+        height = max(1.95 * n, 5.0) + 0.6
+        fig = _new_figure(width, height)
+        left, right = _pair(fig, 1, 2, width_ratios=[1.0, 1.15])
+        traj_axes = list(np.atleast_1d(left.subplots(n, 1, squeeze=False)[:, 0]))
+        time_axes = right.subplots(4, 1, sharex=True, height_ratios=[1, 1, 1, 1.5])
+    return _Fig1Layout(fig, traj_axes, time_axes[:3], time_axes[3], legend_ax, narrow)
+
+
+def _fig1_time_series(layout: _Fig1Layout, trace: RunTrace, color: str, style: str,
+                      data: list[pd.DataFrame]) -> None:
+    """One planner's errors e_x, e_y, e_theta and lambda_min (consistent; the filter's own,
+    dotted, where it differs) in the time panels, their rows appended to ``data``."""
+    ts = trace.timeseries
+    if ts is None or ts.empty:
+        return
+    t = ts["t"].to_numpy(float)
+    errors = {"e_x": (ts["x_hat"] - ts["x"]).to_numpy(float),
+              "e_y": (ts["y_hat"] - ts["y"]).to_numpy(float),
+              "e_theta": wrap((ts["theta_hat"] - ts["theta"]).to_numpy(float))}
+    for ax, (name, err) in zip(layout.errors, errors.items(), strict=True):
+        ax.plot(t, err, color=color, ls=style, lw=0.8)
+        data.append(_rows("error", name, trace.planner, trace.seed, t, err))
+    lam = ts["info_lambda_min"].to_numpy(float)
+    layout.lam.plot(t, lam, color=color, ls=style, lw=1.2)
+    data.append(_rows("lambda_min", "consistent", trace.planner, trace.seed, t, lam))
+    if "filter_info_lambda_min" in ts:
+        filt = ts["filter_info_lambda_min"].to_numpy(float)
+        if not np.allclose(filt, lam, rtol=SAME_CURVE_RTOL, atol=0.0, equal_nan=True):
+            layout.lam.plot(t, filt, color=color, ls=":", lw=0.9)
+            data.append(_rows("lambda_min", "filter", trace.planner, trace.seed, t, filt))
+
+
+def _fig1_time_axes(layout: _Fig1Layout) -> None:
+    """Labels, grids and titles of the error and lambda_min panels."""
+    for ax, label in zip(layout.errors, (r"$\hat{x} - x$ [m]", r"$\hat{y} - y$ [m]",
+                                         r"$\hat{\theta} - \theta$ [rad]"), strict=True):
+        ax.set_ylabel(label)
+        ax.grid(True)
+        ax.axhline(0.0, color=palette.FIGURE_ZERO, lw=0.4)
+    layout.errors[0].set_title("estimation error")
+    lam_ax = layout.lam
+    lam_ax.set_xlabel("t [s]")
+    lam_ax.set_ylabel(r"$\lambda_{\min}(P^{-1})$")
+    lam_ax.set_title(r"$\lambda_{\min}(P^{-1})$, consistent (dotted: the filter's own)")
+    lam_ax.grid(True)
 
 
 # ---------------------------------------------------------------------------------------------
