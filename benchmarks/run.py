@@ -15,6 +15,7 @@ least disturbed measurement). See ``benchmarks/README.md`` for what each figure 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import functools
 import json
@@ -111,17 +112,16 @@ def kernel_figures(quick: bool) -> Figures:
     spline, spec = problem.packed.spline, problem.packed.information  # as the planners call them
     cre = per_call(lambda: kernels.cre_cost_grad(ctrl, spline, 0.0, info, zero, spec), 10, batches)
     og = per_call(lambda: kernels.og_cost_grad(ctrl, spline, 0.0, info, spec), 10, batches)
-    noiseless = problem.packed.noiseless_information  # the cg planner's prediction (W = 0)
+    noiseless = make_planner("cg").prediction_spec(problem)  # its prediction: W = 0
     cg = per_call(
         lambda: kernels.cre_cost_grad(ctrl, spline, 0.0, info, zero, noiseless), 10, batches
     )
     per_model = {}
     for name in sensors.NAMES:  # the CRE kernel with every marker of one sensor model
         other = PlanningProblem.assemble(
-            n_ctrl=problem.n_ctrl, degree=problem.degree, markers=problem.markers,
-            models=sensors.codes([name] * problem.markers.shape[0]), R=problem.R, V=problem.V,
-            T=problem.T, M=problem.M, speed=problem.speed, energy_budget=problem.energy_budget,
-            cfg=cfg,
+            dataclasses.replace(problem.data(),
+                                models=sensors.codes([name] * problem.markers.shape[0])),
+            n_ctrl=problem.n_ctrl, degree=problem.degree, cfg=cfg,
         )
         per_model[f"cre_cost_grad_ms_{name}"] = 1e3 * per_call(
             functools.partial(kernels.cre_cost_grad, ctrl, other.packed.spline, 0.0, info, zero,

@@ -46,7 +46,7 @@ def jacobian_A(q: FloatArray, u: FloatArray, T: FloatArray) -> FloatArray:
 def jacobian_B(q: FloatArray, T: FloatArray) -> FloatArray:
     """B = df/du = G(theta) T, shape (3, 2)."""
     G = np.array([[np.cos(q[2]), 0.0], [np.sin(q[2]), 0.0], [0.0, 1.0]])
-    return G @ T
+    return np.asarray(G @ T, dtype=np.float64)
 
 
 @jit

@@ -37,13 +37,13 @@ from sensectl.planners.cg import CGPlanner
 from sensectl.planners.cre import CREPlanner
 from sensectl.planners.law import LawStep, ascent, from_params, law_step, to_params
 from sensectl.planners.og import OGPlanner
-from sensectl.planners.problem import PackedSpecs, PlanningProblem
+from sensectl.planners.problem import PackedSpecs, PlanningProblem, ProblemData
 from sensectl.planners.random import RandomPlanner
 
 __all__ = [
     "PLANNERS", "CGPlanner", "CREPlanner", "LawStep", "OGPlanner", "Objective", "PackedSpecs",
-    "Planner", "PlanningProblem", "RandomPlanner", "ascent", "from_params", "law_step",
-    "make_planner", "to_params",
+    "Planner", "PlanningProblem", "ProblemData", "RandomPlanner", "ascent", "from_params",
+    "law_step", "make_planner", "to_params",
 ]
 
 

@@ -15,6 +15,30 @@ from sensectl.core.types import FloatArray
 IntArray = NDArray[np.int64]
 
 
+@dataclass(frozen=True, kw_only=True)
+class ProblemData:
+    """The matrices a planning problem is assembled from (any symmetric positive-definite R, V
+    and M).
+
+    markers (m, 2) [m]; R (m, m) the measurement-noise intensity; models (m,) the markers'
+    sensor models (codes of ``sensectl.core.sensors.NAMES``; None: squared ranges); keep_out
+    [m] the radius around markers singular at their position that the pre-planner's constraint
+    and the law's keep-out barrier (``LawSettings.avoid``) keep; V (2, 2) the actuation-noise
+    intensity; T (2, 2) the wheel matrix; M (2, 2) the energy weight; speed v [m/s];
+    energy_budget E_bar.
+    """
+
+    markers: FloatArray
+    R: FloatArray
+    V: FloatArray
+    T: FloatArray
+    M: FloatArray
+    speed: float
+    energy_budget: float
+    models: IntArray | None = None
+    keep_out: float = 0.0
+
+
 @dataclass(frozen=True)
 class PlanningProblem:
     """The fixed data of one run's planning problem (built once from a :class:`RunConfig`).
@@ -84,9 +108,7 @@ class PlanningProblem:
         per_step = config.simulation.dt if config.simulation.noise == "per_step" else 1.0
         r = config.robot.wheel_radius
         weights = {"weights": path.energy_weight, "rim": (r * r, r * r), "wheel": (1.0, 1.0)}
-        return PlanningProblem.assemble(
-            n_ctrl=path.control_points,
-            degree=path.degree,
+        data = ProblemData(
             markers=np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2),
             models=sensors.codes(config.sensing.models),
             keep_out=float(config.sensing.keep_out),
@@ -96,33 +118,23 @@ class PlanningProblem:
             M=np.diag(np.asarray(weights[path.energy_units], dtype=float)),
             speed=float(config.robot.speed),
             energy_budget=float(path.energy),
-            cfg=config.planner,
         )
+        return PlanningProblem.assemble(data, n_ctrl=path.control_points, degree=path.degree,
+                                        cfg=config.planner)
+
+    def data(self) -> ProblemData:
+        """The matrices this problem was assembled from (to assemble a variant of it)."""
+        return ProblemData(markers=self.markers, models=self.information.models,
+                           keep_out=self.keep_out, R=self.R, V=self.V, T=self.T, M=self.M,
+                           speed=self.speed, energy_budget=self.energy_budget)
 
     @staticmethod
-    def assemble(
-        *,
-        n_ctrl: int,
-        degree: int,
-        markers: FloatArray,
-        R: FloatArray,
-        models: IntArray | None = None,
-        keep_out: float = 0.0,
-        V: FloatArray,
-        T: FloatArray,
-        M: FloatArray,
-        speed: float,
-        energy_budget: float,
-        cfg: PlannerConfig,
-    ) -> PlanningProblem:
-        """The problem from its matrices (any symmetric positive-definite R, V and M).
-
-        markers (m, 2); R (m, m); models (m,) their sensor models (codes; None: squared
-        ranges); keep_out [m] the radius around range/bearing markers that the pre-planner's
-        constraint and the law's keep-out barrier (``LawSettings.avoid``) keep; V (2, 2);
-        T (2, 2) the wheel matrix; M (2, 2) the energy weight; the clamped uniform knots of
-        ``n_ctrl`` control points of ``degree``.
-        """
+    def assemble(data: ProblemData, *, n_ctrl: int, degree: int,
+                 cfg: PlannerConfig) -> PlanningProblem:
+        """The problem from its matrices (``data``) on the clamped uniform knots of ``n_ctrl``
+        control points of ``degree``, with the planner's settings ``cfg``."""
+        markers, models, R, V, T = data.markers, data.models, data.R, data.V, data.T
+        keep_out = data.keep_out
         knots = bspline.clamped_uniform_knots(n_ctrl, degree)
         nodes_per_span = max(4, -(-cfg.quadrature_nodes // (n_ctrl - degree)))
         gl_x, gl_w = kernels.gauss_legendre(nodes_per_span)
@@ -133,16 +145,16 @@ class PlanningProblem:
                     else np.ascontiguousarray(models, dtype=np.int64)),
             R_inv=np.asarray(np.linalg.solve(R, np.eye(R.shape[0])), dtype=np.float64),
             W=T @ V @ T.T,
-            speed=float(speed),
+            speed=float(data.speed),
             n_steps=cfg.horizon_steps,
             mu=float(cfg.schatten_mu),
         )
         law = kernels.LawSettings(
             T_inv=np.asarray(np.linalg.solve(T, np.eye(2)), dtype=np.float64),
-            M=M,
+            M=data.M,
             gl_x=gl_x,
             gl_w=gl_w,
-            energy_budget=float(energy_budget),
+            energy_budget=float(data.energy_budget),
             keep_out=float(keep_out),
             avoid=(sensors.singular_markers(information.markers, information.models)
                    if keep_out > 0.0 else np.zeros((0, 2))),

@@ -63,7 +63,8 @@ ENDPOINT_STARTS = 6
 def markers_at(base: FloatArray, values: Mapping[str, Any]) -> FloatArray:
     """The marker positions (m, 2) at a grid point: the scenario's, times the point's
     ``markers.position_scale`` when it is swept."""
-    return np.asarray(base, dtype=float) * float(values.get("markers.position_scale", 1.0))
+    scale = float(values.get("markers.position_scale", 1.0))
+    return np.asarray(np.asarray(base, dtype=np.float64) * scale, dtype=np.float64)
 
 
 def _nearest(x: float, y: float, markers: FloatArray) -> float:

@@ -32,6 +32,7 @@ from sensectl.sweep.folder import (
     remove_stale_temporaries,
 )
 from sensectl.sweep.tasks import Outcome, Task, plan_tasks
+from sensectl.sweep.tls import TLSFiles
 from sensectl.sweep.worker import run_task
 
 if TYPE_CHECKING:
@@ -53,7 +54,9 @@ class SweepRequest:
     one task per point of the scenario's ``[sweep]`` grid (else the base scenario only).
     ``executor``, ``jobs`` (>= 1), ``scheduler`` (a Dask scheduler address; ``"dask"`` only) :
     where the runs execute. ``connect_timeout`` (> 0) : seconds to wait for the scheduler and a
-    worker, at the start and whenever they are lost. ``record`` : which runs write recordings:
+    worker, at the start and whenever they are lost. ``tls_ca``, ``tls_cert``, ``tls_key`` :
+    the client's certificates for a ``tls://`` scheduler (all three or none; none: Dask's TLS
+    configuration), see :mod:`sensectl.sweep.tls`. ``record`` : which runs write recordings:
     ``"all"``, ``"none"``, ``"first:K"`` (every planner and point of the K lowest seed indices
     in ``seeds``), ``True`` / ``False`` (all / none), or ``None``: the scenario's
     ``[simulation] record``.
@@ -69,9 +72,19 @@ class SweepRequest:
     jobs: int = field(default_factory=_cpu_count)
     scheduler: str | None = None
     connect_timeout: float = CONNECT_TIMEOUT
+    tls_ca: Path | None = None
+    tls_cert: Path | None = None
+    tls_key: Path | None = None
     record: bool | str | None = None
     force: bool = False
     command: tuple[str, ...] = ()
+
+    @property
+    def tls(self) -> TLSFiles | None:
+        """The client's TLS files, when all three are given."""
+        if self.tls_ca is None or self.tls_cert is None or self.tls_key is None:
+            return None
+        return TLSFiles(Path(self.tls_ca), Path(self.tls_cert), Path(self.tls_key))
 
 
 @dataclass
@@ -125,80 +138,111 @@ def run_sweep(
         raise OutputFolderError(problems)
     planners = request.planners or tuple(scenario.planners)
     tasks = plan_tasks(scenario, planners, request.seeds, use_grid=request.use_grid)
-    layout = layout_of(scenario, use_grid=request.use_grid)
-    digest = scenario.digest()
-    record_choice, recorded = recorded_seeds(scenario, request)
     root = Path(request.out)
     progress = progress or SilentProgress()
     with contextlib.ExitStack() as stack:
         if make is None:
             make = _executor_factory(request, tasks, root, stack)
-        try:
-            root.mkdir(parents=True, exist_ok=True)
-            lock = FolderLock(root).acquire()
-        except OSError as exc:
-            raise OutputFolderError(f"cannot write {exc.filename or root}: "
-                                    f"{os_error_fact(exc)}") from exc
-        stack.callback(lock.release)
-        previous = check_folder(root, digest, layout, force=request.force,
-                                legacy=(scenario.legacy_digest(),))
-        if previous is not None:
-            note_other_environment(root, previous, progress)
-        remove_stale_temporaries(root)
-        manifest = results.build_manifest(
-            digest=digest,
-            layout=layout,
-            scenario=scenario.resolved(),
-            command=request.command,
-            invocation={
-                "planners": list(planners),
-                "seeds": list(request.seeds),
-                "points": _points(tasks),
-                "executor": request.executor,
-                "jobs": request.jobs,
-                "scheduler": request.scheduler,
-                "record": record_choice,
-                "recorded_seeds": sorted(recorded),
-                "force": request.force,
-            },
-            started=results.utc_now(),
-            previous=previous,
-        )
-        try:
-            results.write_manifest(root, manifest)
-        except OSError as exc:
-            raise OutputFolderError(f"cannot write {exc.filename or root}: "
-                                    f"{os_error_fact(exc)}") from exc
+        lock, previous = _open_folder(scenario, request, root, stack, progress)
+        manifest = _start_manifest(scenario, request, planners, tasks, previous)
         watch = stack.enter_context(FolderWatch(root))
-        metadata = {"scenario": str(scenario.name), "digest": digest}
+        metadata = {"scenario": str(scenario.name), "digest": manifest["digest"]}
         try:
-            report = execute(tasks, root, make, record=recorded, metadata=metadata,
-                             progress=progress, worker=worker)
+            report = execute(tasks, root, make, record=recorded_seeds(scenario, request)[1],
+                             metadata=metadata, progress=progress, worker=worker)
             summary = results.rebuild_summary(root)
         except BaseException as exc:
             manifest.update(status="interrupted", finished=results.utc_now())
-            marked = _mark_interrupted(watch, manifest, lock)
-            if isinstance(exc, SweepStopped):
-                exc.manifest_marked = marked
-            elif isinstance(exc, OSError):  # rebuilding the summary table
-                done = sum((task.run_dir(root) / results.RUN_SUMMARY).exists() for task in tasks)
-                path = Path(exc.filename) if exc.filename else root / results.SUMMARY
-                raise SweepStopped(f"cannot write {path}: {os_error_fact(exc)}",
-                                   write_fault(exc), done, len(tasks), path, marked) from exc
+            _stop(exc, watch, manifest, lock, tasks)
             raise
-        manifest.update(
-            status="complete",
-            finished=results.utc_now(),
-            counts={"total": report.total, "skipped": report.skipped, "ran": report.ran,
-                    **dict(report.statuses)},
-        )
-        try:
-            results.write_manifest(root, manifest)
-        except OSError as exc:
-            raise SweepStopped(f"cannot write {root / results.MANIFEST}: {os_error_fact(exc)}",
-                               write_fault(exc), report.total, report.total,
-                               root / results.MANIFEST) from exc
+        _complete_manifest(root, manifest, report)
     return SweepOutcome(root=root, report=report, summary=summary, tasks=tasks)
+
+
+def _open_folder(scenario: Scenario, request: SweepRequest, root: Path,
+                 stack: contextlib.ExitStack, progress: Progress,
+                 ) -> tuple[FolderLock, dict[str, Any] | None]:
+    """Create the folder, take its lock (released by ``stack``), check its digest and layout
+    (refusing another scenario's, or with ``force`` clearing it; a folder holding the legacy
+    digest resumes), warn about another numeric environment and remove stale temporaries.
+    Returns the lock and the previous manifest (``None`` for a new folder)."""
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        lock = FolderLock(root).acquire()
+    except OSError as exc:
+        raise OutputFolderError(f"cannot write {exc.filename or root}: "
+                                f"{os_error_fact(exc)}") from exc
+    stack.callback(lock.release)
+    previous = check_folder(root, scenario.digest(), layout_of(scenario, use_grid=request.use_grid),
+                            force=request.force, legacy=(scenario.legacy_digest(),))
+    if previous is not None:
+        note_other_environment(root, previous, progress)
+    remove_stale_temporaries(root)
+    return lock, previous
+
+
+def _start_manifest(scenario: Scenario, request: SweepRequest, planners: tuple[str, ...],
+                    tasks: Sequence[Task], previous: dict[str, Any] | None) -> dict[str, Any]:
+    """Build ``manifest.json`` for this invocation (status ``running``) and write it."""
+    record_choice, recorded = recorded_seeds(scenario, request)
+    manifest = results.build_manifest(
+        digest=scenario.digest(),
+        layout=layout_of(scenario, use_grid=request.use_grid),
+        scenario=scenario.resolved(),
+        command=request.command,
+        invocation={
+            "planners": list(planners),
+            "seeds": list(request.seeds),
+            "points": _points(tasks),
+            "executor": request.executor,
+            "jobs": request.jobs,
+            "scheduler": request.scheduler,
+            "record": record_choice,
+            "recorded_seeds": sorted(recorded),
+            "force": request.force,
+        },
+        started=results.utc_now(),
+        previous=previous,
+    )
+    root = Path(request.out)
+    try:
+        results.write_manifest(root, manifest)
+    except OSError as exc:
+        raise OutputFolderError(f"cannot write {exc.filename or root}: "
+                                f"{os_error_fact(exc)}") from exc
+    return manifest
+
+
+def _stop(exc: BaseException, watch: FolderWatch, manifest: dict[str, Any], lock: FolderLock,
+          tasks: Sequence[Task]) -> None:
+    """The sweep stopped on ``exc``: mark the manifest ``interrupted`` where the folder allows;
+    a failure to rebuild the summary table becomes :class:`SweepStopped` (raised here), any
+    other exception is re-raised by the caller."""
+    marked = _mark_interrupted(watch, manifest, lock)
+    if isinstance(exc, SweepStopped):
+        exc.manifest_marked = marked
+    elif isinstance(exc, OSError):  # rebuilding the summary table
+        root = watch.root
+        done = sum((task.run_dir(root) / results.RUN_SUMMARY).exists() for task in tasks)
+        path = Path(exc.filename) if exc.filename else root / results.SUMMARY
+        raise SweepStopped(f"cannot write {path}: {os_error_fact(exc)}",
+                           write_fault(exc), done, len(tasks), path, marked) from exc
+
+
+def _complete_manifest(root: Path, manifest: dict[str, Any], report: ExecutionReport) -> None:
+    """Mark the manifest ``complete`` with this invocation's counts and write it."""
+    manifest.update(
+        status="complete",
+        finished=results.utc_now(),
+        counts={"total": report.total, "skipped": report.skipped, "ran": report.ran,
+                **dict(report.statuses)},
+    )
+    try:
+        results.write_manifest(root, manifest)
+    except OSError as exc:
+        raise SweepStopped(f"cannot write {root / results.MANIFEST}: {os_error_fact(exc)}",
+                           write_fault(exc), report.total, report.total,
+                           root / results.MANIFEST) from exc
 
 
 def note_other_environment(root: Path, previous: dict[str, Any], progress: Progress) -> None:
@@ -240,7 +284,7 @@ def _executor_factory(request: SweepRequest, tasks: Sequence[Task], root: Path,
     closes it if the sweep does not get to use it."""
     def make() -> Executor:
         return make_executor(request.executor, request.jobs, request.scheduler,
-                             connect_timeout=request.connect_timeout)
+                             connect_timeout=request.connect_timeout, tls=request.tls)
 
     pending = request.force or any(not (task.run_dir(root) / results.RUN_SUMMARY).exists()
                                    for task in tasks)  # (force may clear the folder)

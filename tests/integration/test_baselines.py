@@ -67,9 +67,8 @@ def test_cg_objective_is_the_noiseless_riccati_prediction_with_an_exact_gradient
     assert obj.value > cre.objective(problem, ctrl, 0.2, info).value  # noise loses information
     # the same as CRE on a problem whose V is 0
     noiseless = PlanningProblem.assemble(
-        n_ctrl=problem.n_ctrl, degree=problem.degree, markers=problem.markers, R=problem.R,
-        V=np.zeros((2, 2)), T=problem.T, M=problem.M, speed=problem.speed,
-        energy_budget=problem.energy_budget, cfg=problem.cfg,
+        dataclasses.replace(problem.data(), V=np.zeros((2, 2))),
+        n_ctrl=problem.n_ctrl, degree=problem.degree, cfg=problem.cfg,
     )
     ref = cre.objective(noiseless, ctrl, 0.2, info)
     assert obj.value == ref.value

@@ -21,6 +21,7 @@ from sensectl.planners import (
     LawStep,
     Objective,
     PlanningProblem,
+    ProblemData,
     from_params,
     law_step,
     make_planner,
@@ -182,13 +183,13 @@ def general_problem(problem: PlanningProblem, n_ctrl: int, degree: int) -> Plann
     """Everything the Table I model leaves at special values made generic: another degree
     (the kernels compile the cubic case separately), three markers with a full R, a V with
     off-diagonal terms (so W12 != 0), a non-diagonal M, and v != 1."""
-    return PlanningProblem.assemble(
-        n_ctrl=n_ctrl, degree=degree, markers=np.array([[0.0, 1.0], [0.0, -1.0], [-4.0, 2.5]]),
+    data = ProblemData(
+        markers=np.array([[0.0, 1.0], [0.0, -1.0], [-4.0, 2.5]]),
         R=np.array([[0.9, 0.2, 0.1], [0.2, 0.7, 0.0], [0.1, 0.0, 1.1]]),
         V=np.array([[0.9, 0.3], [0.3, 0.5]]), T=problem.T,
         M=np.array([[0.01, 0.004], [0.004, 0.02]]), speed=0.8, energy_budget=15.46,
-        cfg=problem.cfg,
     )
+    return PlanningProblem.assemble(data, n_ctrl=n_ctrl, degree=degree, cfg=problem.cfg)
 
 
 def general_path(problem: PlanningProblem, seed: int, length: float) -> Array:

@@ -16,7 +16,7 @@ from sensectl.config import RunConfig
 from sensectl.core import information, kernels, sensors
 from sensectl.core.angles import wrap
 from sensectl.initial_paths import straight_path
-from sensectl.planners import PlanningProblem, from_params, make_planner, to_params
+from sensectl.planners import PlanningProblem, ProblemData, from_params, make_planner, to_params
 
 RTOL_REF = 1e-10  # compiled vs numpy reference: the same formulas, rounding apart
 RTOL_FD = 1e-6  # central differences of smooth functions
@@ -150,12 +150,13 @@ def _problem(model: str | None, mixed: bool = False) -> PlanningProblem:
     base = PlanningProblem.from_config(RunConfig())
     codes = (np.array([0, 2, 3]) if mixed
              else np.full(3, MODELS.index(model or "squared_range")))
-    return PlanningProblem.assemble(
-        n_ctrl=base.n_ctrl, degree=base.degree, markers=MARKERS, models=codes,
+    data = ProblemData(
+        markers=MARKERS, models=codes,
         R=np.array([[0.9, 0.2, 0.1], [0.2, 0.7, 0.0], [0.1, 0.0, 1.1]]),
         V=np.array([[0.9, 0.3], [0.3, 0.5]]), T=base.T, M=base.M, speed=0.8,
-        energy_budget=base.energy_budget, cfg=base.cfg,
+        energy_budget=base.energy_budget,
     )
+    return PlanningProblem.assemble(data, n_ctrl=base.n_ctrl, degree=base.degree, cfg=base.cfg)
 
 
 def _path(problem: PlanningProblem) -> Array:
