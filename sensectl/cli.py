@@ -439,8 +439,8 @@ def sweep(
     ] = "process",
     scheduler: Annotated[
         str | None,
-        typer.Option("--scheduler", help="Dask scheduler address, tcp://HOST:PORT (default: a "
-                                           "local cluster).",
+        typer.Option("--scheduler", help="Dask scheduler address, tcp://HOST:PORT or "
+                                           "tls://HOST:PORT (default: a local cluster).",
                      show_default=False),
     ] = None,
     connect_timeout: Annotated[
@@ -449,6 +449,23 @@ def sweep(
                      help="How long to wait for the Dask scheduler and a worker, at the start "
                           "and whenever they are lost."),
     ] = 10.0,
+    tls_ca: Annotated[
+        Path | None,
+        typer.Option("--tls-ca", metavar="PEM", help="For a tls:// --scheduler: the CA "
+                     "certificate that signed the cluster's certificates, with --tls-cert and "
+                     "--tls-key (default: Dask's TLS configuration, distributed.comm.tls.*).",
+                     show_default=False),
+    ] = None,
+    tls_cert: Annotated[
+        Path | None,
+        typer.Option("--tls-cert", metavar="PEM", help="This client's certificate, signed by "
+                     "that CA (default: Dask's TLS configuration).", show_default=False),
+    ] = None,
+    tls_key: Annotated[
+        Path | None,
+        typer.Option("--tls-key", metavar="PEM", help="The unencrypted key of --tls-cert "
+                     "(default: Dask's TLS configuration).", show_default=False),
+    ] = None,
     out: OutOpt = None,
     record: RecordOpt = None,
     no_record: NoRecordOpt = False,
@@ -467,8 +484,9 @@ def sweep(
     options = _options(
         out=_default_out(sc, out), seeds=tuple(range(max(n_seeds, 0))), use_grid=True,
         executor=executor, jobs=os.cpu_count() or 1 if jobs is None else jobs,
-        scheduler=scheduler, connect_timeout=connect_timeout,
-        record=_record_choice(record, no_record), force=force, command=tuple(sys.argv),
+        scheduler=scheduler, connect_timeout=connect_timeout, tls_ca=tls_ca, tls_cert=tls_cert,
+        tls_key=tls_key, record=_record_choice(record, no_record), force=force,
+        command=tuple(sys.argv),
     )
     outcome = _execute(sc, options, label=f"sweep {sc.name}", quiet=quiet)
     _print_sweep_table(outcome)
@@ -585,14 +603,27 @@ def view(
     grpc_port: Annotated[int, typer.Option(
         "--grpc-port", help="With --web: the port the recording is served on (0: a free "
                             "one).")] = 9876,
+    bind: Annotated[str | None, typer.Option(
+        "--bind", metavar="ADDR",
+        help="With --web: the IP address both servers listen on (default: 127.0.0.1, this "
+             "machine only; reach it from elsewhere over SSH). 0.0.0.0 (or ::) is every "
+             "interface: anyone who reaches ADDR can then read the recording.",
+        show_default=False)] = None,
 ) -> None:
     """Open a recording in the Rerun viewer: one run's, or every planner of one seed side by
     side (drawn from the run folders' tables, cached in DIR/views/)."""
+    from sensectl.recording.combined import DEFAULT_BIND, bind_problem
+
     problems = [f"{option}: must be a port number 0-65535, not {port}"
                 for option, port in (("--web-port", web_port), ("--grpc-port", grpc_port))
                 if not 0 <= port <= 65535]
+    if bind is not None and not web:
+        problems.append("--bind: only with --web (a viewer window serves nothing to others)")
+    elif bind is not None and (problem := bind_problem(bind)) is not None:
+        problems.append(problem)
     if problems:
         _fail(problems)
+    address = DEFAULT_BIND if bind is None else bind
     if not folder.is_dir():
         _fail(f"{folder}: no such run folder or results folder")
     one_run = (folder / "recording.rrd").is_file() or (folder / "summary.json").is_file()
@@ -606,11 +637,15 @@ def view(
     from sensectl.recording.rerun import DamagedRecordingError, RecordingError
 
     try:
+        if web:  # before anything is drawn: an address or port it cannot serve on writes nothing
+            from sensectl.recording.combined import check_listen
+
+            check_listen(address, web_port, grpc_port)
         if one_run:
-            _view_run(folder, web=web, web_port=web_port, grpc_port=grpc_port)
+            _view_run(folder, web=web, web_port=web_port, grpc_port=grpc_port, bind=address)
         else:
             _view_seed(folder, 0 if seed is None else seed, point, web=web, web_port=web_port,
-                       grpc_port=grpc_port)
+                       grpc_port=grpc_port, bind=address)
     except DamagedRecordingError as exc:
         _fail(str(exc), exc=exc)
     except RecordingError as exc:
@@ -619,7 +654,7 @@ def view(
         _fail(str(exc), code=2 if isinstance(exc, ViewError) else 1, exc=exc)
 
 
-def _view_run(run_dir: Path, *, web: bool, web_port: int, grpc_port: int) -> None:
+def _view_run(run_dir: Path, *, web: bool, web_port: int, grpc_port: int, bind: str) -> None:
     from sensectl.recording.rerun import view as open_viewer
 
     if not web:
@@ -628,12 +663,12 @@ def _view_run(run_dir: Path, *, web: bool, web_port: int, grpc_port: int) -> Non
     from sensectl.recording.combined import run_recording
     from sensectl.recording.rerun import folder_blueprint
 
-    _serve(run_recording(run_dir), None, web_port=web_port, grpc_port=grpc_port,
+    _serve(run_recording(run_dir), None, web_port=web_port, grpc_port=grpc_port, bind=bind,
            layout=folder_blueprint(run_dir))
 
 
 def _view_seed(root: Path, seed: int, point: str | None, *, web: bool, web_port: int,
-               grpc_port: int) -> None:
+               grpc_port: int, bind: str) -> None:
     from sensectl.recording.combined import combined_recording, spawn_viewer
 
     combined = combined_recording(root, seed, point)
@@ -643,24 +678,36 @@ def _view_seed(root: Path, seed: int, point: str | None, *, web: bool, web_port:
     typer.echo(f"{'drew' if combined.built else 'cached'}: {combined.path} ({planners})",
                err=True)
     if web:
-        _serve(combined.path, combined.runs, web_port=web_port, grpc_port=grpc_port)
+        _serve(combined.path, combined.runs, web_port=web_port, grpc_port=grpc_port, bind=bind)
     else:
         spawn_viewer(combined.path)
 
 
-def _serve(path: Path, runs: Any, *, web_port: int, grpc_port: int, layout: Any = None) -> None:
-    """Serve ``path`` to browsers until Ctrl-C (or SIGTERM); the URL goes to stdout."""
+def _serve(path: Path, runs: Any, *, web_port: int, grpc_port: int, bind: str,
+           layout: Any = None) -> None:
+    """Serve ``path`` to browsers on ``bind`` until Ctrl-C (or SIGTERM); the URL goes to stdout,
+    a warning to stderr when ``bind`` is reachable from other machines."""
     import time
 
-    from sensectl.recording.combined import serve_web
+    from sensectl.recording.combined import is_loopback, is_wildcard, serve_web, url_host
 
-    viewer = serve_web(path, runs, web_port=web_port, grpc_port=grpc_port, layout=layout)
+    viewer = serve_web(path, runs, web_port=web_port, grpc_port=grpc_port, bind=bind,
+                       layout=layout)
     try:
         typer.echo(viewer.url)
-        typer.echo(f"serving {path} to a browser: open the URL above (over SSH forward both "
-                   f"ports: ssh -L {viewer.web_port}:localhost:{viewer.web_port} "
-                   f"-L {viewer.grpc_port}:localhost:{viewer.grpc_port} HOST); Ctrl-C stops",
-                   err=True)
+        ports = f"ports {viewer.web_port} and {viewer.grpc_port}"
+        if is_loopback(bind):
+            at = url_host(bind)
+            how = (f"from another machine forward both ports: ssh -L {viewer.web_port}:{at}:"
+                   f"{viewer.web_port} -L {viewer.grpc_port}:{at}:{viewer.grpc_port} HOST")
+        else:
+            every = " (every interface)" if is_wildcard(bind) else ""
+            typer.echo(f"warning: --bind {bind}: listening on {bind}{every}, {ports}: anyone "
+                       f"who can reach this machine there can read the recording", err=True)
+            how = ("the URL names this machine by its host name; any name or address it is "
+                   "reached by works" if is_wildcard(bind) else f"from machines that reach {bind}")
+        typer.echo(f"serving {path} on {bind}, {ports}: open the URL above ({how}); Ctrl-C "
+                   "stops", err=True)
         with _sigterm_as_interrupt():
             while True:
                 time.sleep(3600)

@@ -27,15 +27,20 @@ from sensectl.sweep import (
     SweepError,
     SweepRequest,
     SweepStopped,
+    TLSConfigError,
     check_output_dir,
 )
+from sensectl.sweep.tls import DASK_KEYS, uses_tls
 
 #: Option spelled on the command line for each field (error messages).
 OPTION_NAMES = {
     "out": "--out", "seeds": "--seeds", "planners": "--planner", "executor": "--executor",
     "jobs": "--jobs", "scheduler": "--scheduler", "record": "--record", "force": "--force",
-    "connect_timeout": "--connect-timeout",
+    "connect_timeout": "--connect-timeout", "tls_ca": "--tls-ca", "tls_cert": "--tls-cert",
+    "tls_key": "--tls-key",
 }
+#: The option of each TLS file (:data:`sensectl.sweep.tls.TLSRole`).
+TLS_OPTIONS = {"ca": "--tls-ca", "cert": "--tls-cert", "key": "--tls-key"}
 
 
 class OptionsError(Exception):
@@ -118,6 +123,23 @@ class SweepOptions(SweepRequest):
                              "pip install 'sensectl[dask]'")
         return self
 
+    @model_validator(mode="after")
+    def _tls_files_together(self) -> SweepOptions:
+        given = {"ca": self.tls_ca, "cert": self.tls_cert, "key": self.tls_key}
+        if all(value is None for value in given.values()):
+            return self
+        missing = [TLS_OPTIONS[role] for role, value in given.items() if value is None]
+        if missing:
+            raise ValueError(f"--tls-ca, --tls-cert and --tls-key go together: "
+                             f"{' and '.join(missing)} {'is' if len(missing) == 1 else 'are'} "
+                             "missing")
+        if not uses_tls(self.scheduler):
+            got = (f"got {self.scheduler}" if self.scheduler is not None
+                   else "none given: the local cluster does not use TLS")
+            raise ValueError(f"--tls-ca, --tls-cert and --tls-key need a tls:// --scheduler "
+                             f"({got})")
+        return self
+
 
 def sweep_options(names: Mapping[str, str] | None = None, **fields: Any) -> SweepOptions:
     """The validated options, or :class:`OptionsError` with one ``--option: problem`` line each.
@@ -148,17 +170,34 @@ def folder_problems(exc: SweepError) -> list[str]:
         return [f"--out: {exc}{hint}; use --force to replace them or choose another --out"]
     if isinstance(exc, SchedulerUnreachableError):
         return [f"--scheduler: {exc}; nothing was written. {_SCHEDULER_FIXES[exc.kind]}"]
+    if isinstance(exc, TLSConfigError):
+        return [_tls_problem(exc)]
     return list(exc.problems)
+
+
+def _tls_problem(exc: TLSConfigError) -> str:
+    """The line of a :class:`~sensectl.sweep.TLSConfigError`: the option of the file at fault
+    (``--scheduler`` for the Dask configuration's), and how to give certificates when none
+    are."""
+    if exc.kind == "file" and exc.role is not None and exc.setting is None:
+        return f"{TLS_OPTIONS[exc.role]}: {exc}; nothing was written"
+    if exc.kind == "missing":
+        ca, cert, key = DASK_KEYS.values()
+        return (f"--scheduler: {exc}; nothing was written. Give --tls-ca, --tls-cert and "
+                f"--tls-key, or set {ca}, {cert} and {key} in the Dask configuration")
+    return f"--scheduler: {exc}; nothing was written"
 
 
 #: What to do about a Dask scheduler that cannot be used (``SchedulerUnreachableError.kind``).
 _SCHEDULER_FIXES = {
-    "address": "Give it as tcp://HOST:PORT",
+    "address": "Give it as tcp://HOST:PORT (tls://HOST:PORT for a TLS scheduler)",
     "unreachable": "Check the address and that the scheduler runs, or wait longer with "
                    "--connect-timeout",
     "not-dask": "Check the address: the scheduler's own port (8786 unless set), not its "
                 "dashboard's",
     "idle": "Start a worker (`dask worker ADDRESS`), or wait longer with --connect-timeout",
+    "tls": "Check that --tls-ca (or distributed.comm.tls.ca-file) is the CA that signed the "
+           "scheduler's certificate and that the scheduler's CA signed --tls-cert",
 }
 
 

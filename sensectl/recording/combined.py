@@ -31,7 +31,10 @@ plots keep every step) on the timelines ``sim_time`` and ``step``.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
+import inspect
+import ipaddress
 import json
 import math
 import os
@@ -70,16 +73,22 @@ from sensectl.recording import (
 from sensectl.recording.rerun import DamagedRecordingError, _rrd_problem, mirror_map
 
 __all__ = [
+    "DEFAULT_BIND",
     "DISPLAY_PERIOD",
     "VIEWS",
     "SeedRuns",
     "ViewError",
     "WebViewer",
+    "bind_problem",
+    "check_listen",
     "combined_recording",
+    "is_loopback",
+    "is_wildcard",
     "load_seed",
     "run_recording",
     "serve_web",
     "spawn_viewer",
+    "url_host",
     "write_combined",
 ]
 
@@ -94,6 +103,8 @@ TRAIL_VERTICES = 100
 ARROW_LENGTH = 0.5
 #: Bump when what is drawn changes: cached recordings of another format are drawn again.
 FORMAT = 1
+#: The address ``view --web`` serves on unless ``--bind`` names another: this machine only.
+DEFAULT_BIND = "127.0.0.1"
 
 _TIMESERIES_COLUMNS = ("t", "x", "y", "theta", "x_hat", "y_hat", "theta_hat", "P_xx", "P_xy",
                        "P_yy", "info_lambda_min", "energy")
@@ -574,30 +585,92 @@ def spawn_viewer(path: Path) -> None:
                      stderr=subprocess.DEVNULL, start_new_session=True)
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that is free on ``host`` now."""
-    with socket.socket() as sock:
+def bind_problem(bind: str) -> str | None:
+    """Why ``bind`` cannot be the address the servers listen on (``--bind``), or ``None``: it
+    must be an IP address (IPv4 or IPv6; ``0.0.0.0`` and ``::`` are every interface)."""
+    try:
+        ipaddress.ip_address(bind)
+    except ValueError:
+        return (f"--bind: must be an IP address of this machine (127.0.0.1, the default; "
+                f"0.0.0.0 or :: for every interface), not {bind!r}")
+    return None
+
+
+def is_loopback(bind: str) -> bool:
+    """Whether servers listening on ``bind`` are reachable from this machine only."""
+    return ipaddress.ip_address(bind).is_loopback
+
+
+def is_wildcard(bind: str) -> bool:
+    """Whether ``bind`` is every interface (``0.0.0.0``, ``::``)."""
+    return ipaddress.ip_address(bind).is_unspecified
+
+
+def url_host(bind: str) -> str:
+    """The host part of the URL that reaches servers listening on ``bind``: the address itself
+    (in brackets for IPv6), or, for every interface, this machine's host name."""
+    address = ipaddress.ip_address(bind)
+    if address.is_unspecified:
+        return socket.gethostname()
+    return f"[{address}]" if address.version == 6 else str(address)
+
+
+def _family(bind: str) -> socket.AddressFamily:
+    return socket.AF_INET6 if ipaddress.ip_address(bind).version == 6 else socket.AF_INET
+
+
+def free_port(host: str = DEFAULT_BIND) -> int:
+    """A TCP port that is free on ``host`` (an IP address) now."""
+    with socket.socket(_family(host)) as sock:
         sock.bind((host, 0))
         return int(sock.getsockname()[1])
 
 
-def _port_taken(port: int) -> bool:
-    with socket.socket() as sock:
+def _bind_error(bind: str, port: int) -> OSError | None:
+    """What listening on ``bind:port`` fails with now (a port in use, an address that is not
+    this machine's), or ``None``."""
+    with socket.socket(_family(bind)) as sock:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
-            sock.bind(("0.0.0.0", port))
-        except OSError:
-            return True
-    return False
+            sock.bind((bind, port))
+        except OSError as exc:
+            return exc
+    return None
+
+
+def check_listen(bind: str, web_port: int, grpc_port: int) -> None:
+    """Raise :class:`ViewError` naming the option when a server cannot listen where asked:
+    ``bind`` is not an IP address of this machine, or a port (0: any free one) is taken."""
+    problem = bind_problem(bind)
+    if problem is not None:
+        raise ViewError(problem)
+    for option, port in (("--web-port", web_port), ("--grpc-port", grpc_port)):
+        exc = _bind_error(bind, port)
+        if exc is None:
+            continue
+        if exc.errno == errno.EADDRINUSE:
+            raise ViewError(f"{option}: port {port} is in use on {bind} (another viewer?); pass "
+                            "another port, or 0 for a free one")
+        raise ViewError(f"--bind: cannot listen on {bind} "
+                        f"({os.strerror(exc.errno) if exc.errno else exc}): give an address of "
+                        "this machine (127.0.0.1, the default; 0.0.0.0 or :: for every interface)")
+
+
+def _sdk_takes(function: Any, *names: str) -> bool:
+    """Whether the Rerun SDK's ``function`` takes every keyword of ``names`` (older SDKs lack
+    ``bind_ip`` and ``cors_allow_origin``)."""
+    parameters = inspect.signature(function).parameters
+    return all(name in parameters for name in names)
 
 
 @dataclass
 class WebViewer:
-    """A served recording: the page to open, and the stream that holds the gRPC server (it
-    stops when the stream is closed, or the process ends)."""
+    """A served recording: the page to open, where both servers listen, and the stream that
+    holds the gRPC server (it stops when the stream is closed, or the process ends)."""
 
     url: str
     grpc_url: str
+    bind: str
     web_port: int
     grpc_port: int
     stream: rr.RecordingStream
@@ -608,44 +681,56 @@ class WebViewer:
 
 
 def serve_web(path: Path, runs: SeedRuns | None = None, *, web_port: int = 9090,
-              grpc_port: int = 9876, host: str = "localhost",
+              grpc_port: int = 9876, bind: str = DEFAULT_BIND,
               layout: rrb.Blueprint | None = None) -> WebViewer:
     """Serve the recording ``path`` to browsers: Rerun's web viewer over HTTP on ``web_port``
-    and the recording over gRPC on ``grpc_port`` (``rr.serve_grpc`` + ``rr.serve_web_viewer``;
-    0 picks a free port). Returns at once; the servers run while this process does.
+    and the recording over gRPC on ``grpc_port`` (Rerun's relay and ``rr.serve_web_viewer``;
+    0 picks a free port), both listening on ``bind`` only (:data:`DEFAULT_BIND`: this machine).
+    Returns at once; the servers run while this process does.
 
     ``runs`` gives the blueprint (the layout); without it ``layout`` does (one run's:
     :func:`sensectl.recording.rerun.folder_blueprint`), else the viewer's default layout.
-    ``host`` is the name put into the printed URL (the servers listen on every interface).
+    The URL names the address in use (:func:`url_host`), and the relay accepts the page from
+    there (CORS: the web viewer's origin, on any host name for every interface).
 
     Raises
     ------
     ViewError
-        A port is taken (the message names ``--web-port`` / ``--grpc-port``).
+        ``bind`` is not an IP address of this machine (the message names ``--bind``), a port
+        is taken (``--web-port`` / ``--grpc-port``), or the Rerun SDK cannot choose the address
+        it listens on (too old: it would listen on every interface).
     """
     from rerun.chunk import RrdReader
 
-    web_port = web_port or free_port()
-    grpc_port = grpc_port or free_port()
-    for option, port in (("--web-port", web_port), ("--grpc-port", grpc_port)):
-        if _port_taken(port):
-            raise ViewError(f"{option}: port {port} is in use (another viewer?); pass another "
-                            f"port, or 0 for a free one")
-    rec = rr.RecordingStream(application_id=APPLICATION_ID,
-                             recording_id=_recording_id(runs) if runs else None)
+    check_listen(bind, web_port, grpc_port)  # the address, and the ports asked for
+    stream = rr.RecordingStream
+    relay = getattr(stream, "serve_relay", None) or stream.serve_grpc  # older SDKs: serve_grpc
+    if not (_sdk_takes(relay, "bind_ip") and _sdk_takes(rr.serve_web_viewer, "bind_ip")):
+        raise ViewError(f"--web: rerun-sdk {rr.__version__} cannot choose the address it "
+                        "listens on (it would serve every interface); upgrade it (pip install "
+                        "-U rerun-sdk), or open the recording in a viewer window")
+    web_port = web_port or free_port(bind)
+    grpc_port = grpc_port or free_port(bind)
+    host = url_host(bind)
+    page = f"http://{'*' if is_wildcard(bind) else host}:{web_port}"
+    cors: dict[str, Any] = ({"cors_allow_origin": [page]}
+                            if _sdk_takes(relay, "cors_allow_origin") else {})
+    rec = stream(application_id=APPLICATION_ID, recording_id=_recording_id(runs) if runs else None)
     try:
-        grpc_url = rec.serve_grpc(grpc_port=grpc_port,
-                                  default_blueprint=blueprint(runs) if runs else layout)
+        grpc_url = relay(rec, bind_ip=bind, grpc_port=grpc_port,
+                         default_blueprint=blueprint(runs) if runs else layout, **cors)
         rec.send_chunks(RrdReader(path).stream())
         rec.flush()
-        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
+        rr.serve_web_viewer(bind_ip=bind, web_port=web_port, open_browser=False,
+                            connect_to=grpc_url)
     except RuntimeError as exc:
         rec.disconnect()
         raise ViewError(f"--web-port/--grpc-port: cannot serve the viewer ({exc})") from exc
-    proxy = grpc_url.replace("127.0.0.1", host).replace("0.0.0.0", host)
+    served_at = urllib.parse.urlsplit(grpc_url)
+    proxy = urllib.parse.urlunsplit(served_at._replace(netloc=f"{host}:{grpc_port}"))
     url = f"http://{host}:{web_port}/?url={urllib.parse.quote(proxy, safe='')}"
-    return WebViewer(url=url, grpc_url=grpc_url, web_port=web_port, grpc_port=grpc_port,
-                     stream=rec)
+    return WebViewer(url=url, grpc_url=grpc_url, bind=bind, web_port=web_port,
+                     grpc_port=grpc_port, stream=rec)
 
 
 @contextlib.contextmanager

@@ -9,6 +9,9 @@ Modules, each owning one concern:
   :func:`record_in_worker`), its initialiser and the watchdog that ends it with the sweep.
 * :mod:`~sensectl.sweep.executors` : the :class:`Executor` protocol, :class:`ProcessExecutor`,
   :class:`DaskExecutor`, :func:`make_executor`.
+* :mod:`~sensectl.sweep.tls` : the client's certificates for a ``tls://`` Dask scheduler
+  (:class:`TLSFiles` or Dask's TLS configuration), checked before connecting
+  (:class:`TLSConfigError`).
 * :mod:`~sensectl.sweep.engine` : the loop (:func:`execute`: in-flight accounting, retries,
   :class:`ExecutionReport`), writing one run (:func:`write_run`), the :class:`Progress`
   protocol it reports through (it never prints).
@@ -92,6 +95,7 @@ from sensectl.sweep.tasks import (
     failure_row,
     plan_tasks,
 )
+from sensectl.sweep.tls import TLSConfigError, TLSFiles
 from sensectl.sweep.worker import record_in_worker, run_task
 
 __all__ = [
@@ -99,7 +103,8 @@ __all__ = [
     "ExecutionReport", "Executor", "ExecutorKind", "ExecutorLost", "FolderLock",
     "FolderLockedError", "FolderMismatchError", "Layout", "Outcome", "OutputFolderError",
     "ProcessExecutor", "Progress", "Recorded", "SchedulerUnreachableError", "SilentProgress",
-    "SweepError", "SweepOutcome", "SweepRequest", "SweepStopped", "Task", "check_folder",
+    "SweepError", "SweepOutcome", "SweepRequest", "SweepStopped", "TLSConfigError", "TLSFiles",
+    "Task", "check_folder",
     "check_output_dir", "clear_results", "default_start_method", "execute", "failure_row",
     "FolderWatch", "iter_rows", "layout_of", "make_executor", "os_error_fact",
     "plan_tasks", "record_in_worker", "remove_stale_temporaries", "run_sweep", "run_task",

@@ -16,6 +16,11 @@ deadline (:data:`CONNECT_TIMEOUT`, or the sweep's) and raises
 :class:`~sensectl.sweep.faults.SchedulerUnreachableError` when no scheduler with a worker
 answers in time, and while the sweep runs it raises :class:`~sensectl.sweep.faults.
 ExecutorLost` when the scheduler is gone or no worker is left for as long.
+
+A ``tls://`` scheduler is reached with the client certificates of :mod:`sensectl.sweep.tls`
+(the sweep's files or Dask's own configuration), checked before anything connects; a scheduler
+that refuses the TLS handshake (or resets a plain ``tcp://`` client) is a
+:class:`~sensectl.sweep.faults.SchedulerUnreachableError` that says so.
 """
 
 from __future__ import annotations
@@ -24,8 +29,10 @@ import contextlib
 import logging
 import multiprocessing as mp
 import os
+import re
 import signal
 import socket
+import ssl
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -37,6 +44,7 @@ from typing import Any, Literal, Protocol
 from sensectl import forkserver
 from sensectl.sweep.faults import ExecutorLost, SchedulerProblem, SchedulerUnreachableError
 from sensectl.sweep.tasks import MAX_ATTEMPTS, Outcome, Task
+from sensectl.sweep.tls import TLSFiles, client_security, uses_tls
 from sensectl.sweep.worker import init_worker
 
 ExecutorKind = Literal["process", "dask"]
@@ -182,10 +190,14 @@ class DaskExecutor:
     client lost its scheduler or the cluster had no worker for ``connect_timeout`` seconds.
     ``distributed``'s own log lines (reconnection attempts, tracebacks) are silenced unless
     ``SENSECTL_DEBUG`` is set: the sweep reports these faults itself.
+
+    A ``tls://`` scheduler is reached with ``tls`` (the client's certificates), else with
+    Dask's TLS configuration (:func:`~sensectl.sweep.tls.client_security`, whose
+    :class:`~sensectl.sweep.tls.TLSConfigError` is raised before any connection).
     """
 
     def __init__(self, jobs: int, scheduler: str | None = None, *,
-                 connect_timeout: float = CONNECT_TIMEOUT) -> None:
+                 connect_timeout: float = CONNECT_TIMEOUT, tls: TLSFiles | None = None) -> None:
         import dask
         import distributed
 
@@ -196,9 +208,10 @@ class DaskExecutor:
                        else "the local Dask cluster")
         self._cluster: Any = None
         self._client: Any
+        security = client_security(scheduler, tls)
         self._logs = _QuietLogs()
         if scheduler is not None:
-            self._client = _connect(scheduler, connect_timeout)
+            self._client = _connect(scheduler, connect_timeout, security)
         else:
             config = {"distributed.scheduler.allowed-failures": MAX_ATTEMPTS - 1}
             with dask.config.set(config), _sigint_ignored_by_children():
@@ -326,8 +339,9 @@ def _reason(exc: BaseException) -> str:
     return ", ".join(sorted(reasons)) or type(exc).__name__
 
 
-def _connect(scheduler: str, timeout: float) -> Any:
-    """A ``distributed.Client`` of ``scheduler`` with a worker, within ``timeout`` seconds.
+def _connect(scheduler: str, timeout: float, security: Any = None) -> Any:
+    """A ``distributed.Client`` of ``scheduler`` with a worker, within ``timeout`` seconds
+    (``security``: a ``distributed.security.Security``, for a ``tls://`` scheduler).
 
     The connection is made in a daemon thread: a peer that accepts the connection but never
     speaks Dask's protocol would hold ``Client()`` past its own timeout.
@@ -336,7 +350,7 @@ def _connect(scheduler: str, timeout: float) -> Any:
     ------
     SchedulerUnreachableError
         Nothing answers (refused, timed out), something that is not a Dask scheduler answers,
-        the address is malformed, or the scheduler has no worker.
+        the address is malformed, the TLS handshake fails, or the scheduler has no worker.
     """
     import distributed
     from distributed.comm.addressing import get_address_host_port
@@ -358,7 +372,7 @@ def _connect(scheduler: str, timeout: float) -> Any:
 
     def connect() -> None:
         try:
-            box["client"] = dist.Client(scheduler, timeout=left)
+            box["client"] = dist.Client(scheduler, timeout=left, security=security)
         except BaseException as exc:  # noqa: BLE001 - reported below, whatever it is
             box["error"] = exc
 
@@ -410,16 +424,25 @@ def _probe(host: str, port: int, deadline: float) -> str | None:
 def _connect_fact(scheduler: str, error: BaseException,
                   timeout: float) -> tuple[str, SchedulerProblem]:
     """Why ``distributed.Client(scheduler)`` failed, in a few words, and which kind it is."""
+    from distributed.comm.core import FatalCommClosedError
+
     if isinstance(error, ValueError):
         return f"not a Dask scheduler address: {scheduler} ({error})", "address"
+    chain: list[BaseException] = []
+    cause: BaseException | None = error
+    while cause is not None and len(chain) < 10:
+        chain.append(cause)
+        cause = cause.__cause__ or cause.__context__
+    handshake = [c for c in chain if isinstance(c, ssl.SSLError | FatalCommClosedError)]
+    if handshake:
+        return (f"the TLS handshake with the Dask scheduler at {scheduler} failed "
+                f"({_handshake_reason(handshake[-1])})", "tls")
     if isinstance(error, OSError | TimeoutError):
-        chain: list[BaseException] = []
-        cause: BaseException | None = error
-        while cause is not None and len(chain) < 10:
-            chain.append(cause)
-            cause = cause.__cause__ or cause.__context__
         if any(isinstance(c, ConnectionRefusedError) for c in chain):
             why = "connection refused"
+        elif any(isinstance(c, ConnectionResetError) for c in chain) and not uses_tls(scheduler):
+            why = ("the scheduler reset the connection, as a TLS scheduler does to a plain "
+                   "tcp:// client: give its tls:// address")
         elif "Timed out" in str(error):
             why = "no answer"
         else:
@@ -428,6 +451,24 @@ def _connect_fact(scheduler: str, error: BaseException,
                 "unreachable")
     return (f"something answers at {scheduler}, but not as a Dask scheduler "
             f"({type(error).__name__})", "not-dask")
+
+
+def _handshake_reason(error: BaseException) -> str:
+    """OpenSSL's words for a failed handshake (``certificate verify failed: self-signed
+    certificate in certificate chain``, ``tlsv1 alert unknown ca``): distributed keeps some only
+    in its message."""
+    if isinstance(error, ssl.SSLEOFError):
+        return ("the scheduler ended the handshake, as it does with a client certificate its CA "
+                "did not sign")
+    reason = getattr(error, "reason", None)
+    if reason:
+        verify = getattr(error, "verify_message", None)
+        words = str(reason).replace("_", " ").lower()
+        return f"{words}: {verify}" if verify else words
+    found = re.search(r"\[SSL: \w+\] ([^(]+)", str(error))
+    if found:
+        return found.group(1).strip()
+    return str(error).split(". ")[0] or type(error).__name__
 
 
 class _QuietLogs:
@@ -470,9 +511,11 @@ def _sigint_ignored_by_children() -> Iterator[None]:
 
 
 def make_executor(kind: ExecutorKind, jobs: int, scheduler: str | None = None, *,
-                  connect_timeout: float = CONNECT_TIMEOUT) -> Executor:
+                  connect_timeout: float = CONNECT_TIMEOUT,
+                  tls: TLSFiles | None = None) -> Executor:
     """The executor ``kind`` with ``jobs`` workers (``scheduler``: a Dask scheduler address,
-    reached within ``connect_timeout`` seconds)."""
+    reached within ``connect_timeout`` seconds; ``tls``: the client's certificates for a
+    ``tls://`` one, else Dask's TLS configuration)."""
     if kind == "dask":
-        return DaskExecutor(jobs, scheduler, connect_timeout=connect_timeout)
+        return DaskExecutor(jobs, scheduler, connect_timeout=connect_timeout, tls=tls)
     return ProcessExecutor(jobs)

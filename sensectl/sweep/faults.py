@@ -47,8 +47,9 @@ _FACTS = {
 
 
 #: Why a Dask scheduler cannot be used: a malformed ``address``, nothing answering in time
-#: (``unreachable``), a peer that is not a Dask scheduler (``not-dask``), no worker (``idle``).
-SchedulerProblem = Literal["address", "unreachable", "not-dask", "idle"]
+#: (``unreachable``), a peer that is not a Dask scheduler (``not-dask``), no worker (``idle``),
+#: a failed TLS handshake (``tls``: a certificate that the other side's CA did not sign).
+SchedulerProblem = Literal["address", "unreachable", "not-dask", "idle", "tls"]
 
 
 class SchedulerUnreachableError(SweepError):

@@ -6,9 +6,11 @@ with ``--remote-debugging-pipe`` (the protocol's JSON messages, NUL-terminated, 
 browser's file descriptors 3 and 4: no websocket, no driver, no Node) and keeps every event it
 sends, so a test can watch the network and the console and take screenshots.
 
-The browser may reach only this machine: every host name but ``localhost`` resolves to nothing
-(``--host-resolver-rules``), so a page's fonts or links elsewhere (Rerun's web viewer asks
-for both) fail at once instead of leaving the machine.
+The browser may reach only this machine: every host name but ``localhost`` and the address
+``127.0.0.1`` resolves to nothing (``--host-resolver-rules``, whose rules apply to an address
+written in a URL too; :func:`resolver_flag` adds names that resolve to 127.0.0.1), so a page's
+fonts or links elsewhere (Rerun's web viewer asks for both) fail at once instead of leaving the
+machine.
 """
 
 from __future__ import annotations
@@ -41,10 +43,21 @@ needs_chromium = pytest.mark.skipif(
     reason=f"no Chromium ({', '.join(CHROMIUM_NAMES)}) on PATH: apt-get install chromium "
            "(.ci/run installs it)")
 
+#: The host resolver's rules of every browser: this machine's loopback names only.
+LOOPBACK_ONLY = "MAP * ~NOTFOUND, EXCLUDE localhost, EXCLUDE 127.0.0.1"
+
+
+def resolver_flag(*names: str) -> str:
+    """The ``--host-resolver-rules`` flag that resolves ``names`` to 127.0.0.1 and nothing
+    beyond this machine (given after :data:`BASE_FLAGS`, it replaces theirs)."""
+    return "--host-resolver-rules=" + ", ".join([*(f"MAP {n} 127.0.0.1" for n in names),
+                                                 LOOPBACK_ONLY])
+
+
 #: Flags of every headless browser the tests start (no network but this machine's).
 BASE_FLAGS = ("--headless", "--no-sandbox", "--no-first-run", "--disable-background-networking",
               "--disable-component-update", "--disable-sync", "--disable-quic",
-              "--disable-default-apps", "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE localhost")
+              "--disable-default-apps", resolver_flag())
 
 
 class DevTools:

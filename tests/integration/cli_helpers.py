@@ -21,6 +21,7 @@ import sensectl
 from sensectl import results
 from sensectl.cli import app
 from sensectl.runresult import TIMING_COLUMNS
+from sensectl.sweep.tls import TLSFiles
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 QUICK = SCENARIOS / "quick.toml"
@@ -89,13 +90,16 @@ class DaskCluster:
     ``worker_env`` is added to the workers' environment (e.g. an empty ``NUMBA_CACHE_DIR``: a
     worker on a machine without the compiled-kernel cache). ``pin_by_preload`` starts the
     workers as the README says, from an environment without the numeric pins that this test
-    process inherited from sensectl, with ``--preload-nanny sensectl`` to set them.
+    process inherited from sensectl, with ``--preload-nanny sensectl`` to set them. ``tls``
+    makes it a TLS cluster (``tls://`` address): the scheduler and the workers use these
+    files, as the README starts them (``--tls-ca-file``, ``--tls-cert``, ``--tls-key``).
     """
 
     def __init__(self, log: Path, *, worker_env: dict[str, str] | None = None,
-                 pin_by_preload: bool = False) -> None:
+                 pin_by_preload: bool = False, tls: TLSFiles | None = None) -> None:
         self.port = free_port()
-        self.address = f"tcp://127.0.0.1:{self.port}"
+        self.tls = tls
+        self.address = f"{'tls' if tls is not None else 'tcp'}://127.0.0.1:{self.port}"
         self.log = log
         self.worker_env = worker_env or {}
         self.pin_by_preload = pin_by_preload
@@ -110,9 +114,17 @@ class DaskCluster:
                                     stdout=log, stderr=log, start_new_session=True,
                                     env={**base, **(env or {})})
 
+    def _tls_args(self) -> tuple[str, ...]:
+        if self.tls is None:
+            return ()
+        return ("--tls-ca-file", str(self.tls.ca), "--tls-cert", str(self.tls.cert),
+                "--tls-key", str(self.tls.key))
+
     def start(self, workers: int = 1) -> None:
+        protocol = ("--protocol", "tls") if self.tls is not None else ()
         self.scheduler = self._start("scheduler", "--host", "127.0.0.1", "--port",
-                                     str(self.port), "--no-dashboard")
+                                     str(self.port), "--no-dashboard", *protocol,
+                                     *self._tls_args())
         for _ in range(workers):
             self.start_worker()
 
@@ -122,7 +134,7 @@ class DaskCluster:
         unset = tuple(sensectl.NUMERIC_PINS) if self.pin_by_preload else ()
         self.workers.append(self._start(
             "worker", self.address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
-            "--no-dashboard", *preload, env=self.worker_env, unset=unset))
+            "--no-dashboard", *preload, *self._tls_args(), env=self.worker_env, unset=unset))
 
     @staticmethod
     def _kill(process: subprocess.Popen[bytes] | None) -> None:

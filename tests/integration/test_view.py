@@ -8,17 +8,21 @@ starts, receives the recording over gRPC and draws every planner in its colour.
 
 from __future__ import annotations
 
+import ipaddress
 import os
+import shutil
+import socket
 import subprocess
 import sys
 import time
+import urllib.parse
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 import pytest
-from chromium import DevTools, needs_chromium
+from chromium import DevTools, needs_chromium, resolver_flag
 from cli_helpers import QUICK, derived, invoke
 
 from sensectl import palette, results
@@ -34,6 +38,10 @@ COLOR_TOLERANCE = 24
 #: Pixels of each planner's colour the viewer must draw (its trajectory, plots and legend draw
 #: thousands).
 MIN_PIXELS = 200
+#: Seconds a connection to a listening port on this machine may take (it takes microseconds).
+CONNECT_TIMEOUT_S = 2.0
+#: An address that is no machine's (TEST-NET-3, RFC 5737): nothing here can listen on it.
+NOT_THIS_MACHINE = "203.0.113.7"
 
 
 @pytest.fixture(scope="module")
@@ -148,11 +156,17 @@ def test_a_grid_point_is_drawn_from_its_own_runs(grid: Path) -> None:
     (("--seed", "0", "--point", "p000"), "--point: {root} has no grid"),
     ((), "not a results folder"),
     (("--seed", "0", "--web-port", "-1"), "--web-port: must be a port number"),
-], ids=["no-such-seed", "point-on-a-flat-folder", "not-a-results-folder", "bad-port"])
+    (("--seed", "0", "--web", "--bind", "everywhere"), "--bind: must be an IP address"),
+    (("--seed", "0", "--web", "--bind", NOT_THIS_MACHINE, "--web-port", "0", "--grpc-port", "0"),
+     f"--bind: cannot listen on {NOT_THIS_MACHINE}"),
+    (("--seed", "0", "--bind", "0.0.0.0"), "--bind: only with --web"),
+], ids=["no-such-seed", "point-on-a-flat-folder", "not-a-results-folder", "bad-port",
+        "bind-not-an-address", "bind-not-this-machine", "bind-without-web"])
 def test_bad_input_is_one_error_line_and_writes_nothing(
     flat: Path, tmp_path: Path, args: tuple[str, ...], fragment: str
 ) -> None:
     root = tmp_path if fragment == "not a results folder" else flat
+    shutil.rmtree(flat / VIEWS, ignore_errors=True)  # a recording drawn now would show
     before = sorted(p.relative_to(root) for p in root.rglob("*"))
     done = invoke("view", root, *args)
     _assert_one_error(done, fragment.format(root=root))
@@ -193,19 +207,80 @@ def _pixels_near(png: Path, rgb: tuple[int, int, int]) -> int:
         axis=-1).sum())
 
 
+def _listening(pid: int) -> dict[int, set[str]]:
+    """``{port: {address, ...}}`` of every TCP socket the process ``pid`` listens on, read back
+    from the kernel (psutil: ``/proc/net/tcp`` and ``tcp6``)."""
+    import psutil
+
+    process = psutil.Process(pid)
+    sockets = (process.net_connections(kind="tcp") if hasattr(process, "net_connections")
+               else process.connections(kind="tcp"))
+    out: dict[int, set[str]] = {}
+    for conn in sockets:
+        if conn.status == psutil.CONN_LISTEN:
+            out.setdefault(conn.laddr.port, set()).add(conn.laddr.ip)
+    return out
+
+
+def _outward_address() -> str | None:
+    """An IPv4 address of this machine that is not a loopback one (None when it has none)."""
+    import psutil
+
+    for addresses in psutil.net_if_addrs().values():
+        for address in addresses:
+            if (address.family == socket.AF_INET
+                    and not ipaddress.ip_address(address.address).is_loopback):
+                return str(address.address)
+    return None
+
+
+def _answers(address: str, port: int) -> bool:
+    """Whether a TCP connection to ``address:port`` is accepted."""
+    try:
+        socket.create_connection((address, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError:
+        return False
+    return True
+
+
+def _ports(url: str) -> tuple[int, int]:
+    """The web viewer's and the gRPC relay's ports named by the printed URL."""
+    page = urllib.parse.urlsplit(url)
+    relay = urllib.parse.urlsplit(urllib.parse.parse_qs(page.query)["url"][0])
+    assert page.port is not None and relay.port is not None, url
+    return page.port, relay.port
+
+
 @needs_chromium
-def test_web_serves_the_recording_to_a_real_browser(flat: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("bind", [None, "0.0.0.0"], ids=["default-private", "bind-every"])
+def test_web_serves_the_recording_to_a_real_browser_where_it_was_told_to(
+    flat: Path, tmp_path: Path, bind: str | None
+) -> None:
+    """Both servers listen on 127.0.0.1 by default (nothing else of the process listens, and
+    this machine's outward address is refused), on every interface with ``--bind 0.0.0.0``
+    (with the warning); in both cases the page, opened at the printed URL, draws the seed."""
+    expose = () if bind is None else ("--bind", bind)
     server = subprocess.Popen(
         [sys.executable, "-m", "sensectl.cli", "view", str(flat), "--seed", "0", "--web",
-         "--web-port", "0", "--grpc-port", "0"],
+         "--web-port", "0", "--grpc-port", "0", *expose],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    listens_on = "127.0.0.1" if bind is None else bind
+    named = "127.0.0.1" if bind is None else socket.gethostname()
     try:
         assert server.stdout is not None
         url = server.stdout.readline().strip()  # the URL is the first line of stdout
-        assert url.startswith("http://localhost:") and "?url=rerun%2Bhttp" in url, (
+        assert url.startswith(f"http://{named}:") and "?url=rerun%2Bhttp" in url, (
             url, server.stderr.read() if server.poll() is not None and server.stderr else "")
+        web_port, grpc_port = _ports(url)
+        assert urllib.parse.unquote(url).count(f"{named}:") == 2, url  # the page and the relay
+        assert _listening(server.pid) == {web_port: {listens_on}, grpc_port: {listens_on}}
+        outward = _outward_address()
+        if outward is not None:
+            assert _answers(outward, web_port) is (bind is not None)
+            assert _answers(outward, grpc_port) is (bind is not None)
         size = (flat / VIEWS / "seed-0.rrd").stat().st_size
-        with DevTools() as browser:
+        # the browser reaches this machine's host name as 127.0.0.1 (no lookup leaves it)
+        with DevTools(flags=(resolver_flag(named),)) as browser:
             browser.navigate(url)
             received = browser.wait_for(
                 lambda _: any("App started" in line for line in browser.console())
@@ -229,6 +304,11 @@ def test_web_serves_the_recording_to_a_real_browser(flat: Path, tmp_path: Path) 
         _, stderr = server.communicate(timeout=30)
     assert server.returncode == 0, stderr
     assert "stopped serving" in stderr and "error" not in stderr, stderr
+    warnings = [line for line in stderr.splitlines() if line.startswith("warning: --bind")]
+    if bind is None:
+        assert not warnings, stderr
+    else:
+        assert len(warnings) == 1 and "anyone who can reach" in warnings[0], stderr
 
 
 def test_view_of_one_run_still_opens_its_recording(
