@@ -159,6 +159,51 @@ def kernel_figures(quick: bool) -> Figures:
     }
 
 
+#: The augmented-state figures' markers: Table I's two (known) and five more that the n = 9
+#: and n = 13 problems estimate (3 and 5 landmarks), so that only the state size changes.
+STATE_MARKERS = ((0.0, 1.0), (0.0, -1.0), (-6.0, 2.0), (-3.0, -2.5), (1.5, 2.0), (3.0, -1.5),
+                 (-8.0, -2.0))
+STATE_LANDMARKS = {3: (), 9: (2, 3, 4), 13: (2, 3, 4, 5, 6)}
+
+
+def state_figures(quick: bool) -> Figures:
+    """CRE cost + gradient for the state sizes n = 3, 9, 13 (0, 3, 5 estimated landmarks) on
+    one problem of seven squared-range markers: n = 3 by the paper's kernel
+    (``cre_cost_grad_ms_n3``) and by the general one (``cre_cost_grad_general_ms_n3``), and the
+    ratios of n = 9 and n = 13 to the paper's kernel at n = 3."""
+    from sensectl.core.kernels.riccati_n import cre_cost_grad_n
+    from sensectl.core.kernels.state import StateSpec
+
+    problem, ctrl, info, _ = table1_inputs()
+    markers = np.array(STATE_MARKERS)
+    variant = PlanningProblem.assemble(
+        dataclasses.replace(problem.data(), markers=markers,
+                            models=sensors.codes(["squared_range"] * markers.shape[0]),
+                            R=0.9 * np.eye(markers.shape[0])),
+        n_ctrl=problem.n_ctrl, degree=problem.degree, cfg=problem.cfg,
+    )
+    spline, spec = variant.packed.spline, variant.packed.information
+    batches = 50 if quick else 200
+    out: Figures = {}
+    zero3 = np.zeros((3, 3))
+    out["cre_cost_grad_ms_n3"] = 1e3 * per_call(
+        functools.partial(kernels.cre_cost_grad, ctrl, spline, 0.0, info, zero3, spec), 10,
+        batches)
+    for n, landmarks in STATE_LANDMARKS.items():
+        Y = np.zeros((n, n))
+        Y[:3, :3] = info
+        Y[3:, 3:] = np.eye(n - 3)  # a 1 m^2 prior on each landmark coordinate
+        state = tuple(StateSpec(np.array(landmarks, dtype=np.int64), np.arange(n)))
+        key = "cre_cost_grad_general_ms_n3" if n == 3 else f"cre_cost_grad_ms_n{n}"
+        out[key] = 1e3 * per_call(
+            functools.partial(cre_cost_grad_n, ctrl, spline, 0.0, Y, np.zeros((n, n)), spec,
+                              state), 10, batches)
+    for n in (9, 13):
+        out[f"cre_cost_grad_ratio_n{n}"] = (out[f"cre_cost_grad_ms_n{n}"]
+                                            / out["cre_cost_grad_ms_n3"])
+    return out
+
+
 _JIT_SNIPPET = """
 import json, time
 t0 = time.perf_counter()
@@ -540,6 +585,7 @@ def all_figures(args: argparse.Namespace) -> Figures:
     """Every figure but the scale ones, as the options ask."""
     figures: Figures = {}
     figures.update(kernel_figures(args.quick))
+    figures.update(state_figures(args.quick))
     figures.update(preplan_figures(args.quick))
     if not args.no_jit:
         figures.update(jit_figures())

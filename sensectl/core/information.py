@@ -16,6 +16,15 @@ derivatives with respect to every control-point coordinate are propagated throug
 scheme (forward sensitivities, eq. 19): the result is the exact derivative of the discrete
 solution. Parameters are ordered p = (x_1 .. x_N, y_1 .. y_N).
 
+The augmented state. With ``PathModel.landmarks`` the state is q = (x, y, theta, l_1 .. l_k),
+n = 3 + 2k, the l_j the positions of markers whose positions are estimated (static: their rows
+of A_s and Q_s are zero). A marker's measurement depends on the pose and on p - l, so its row
+over the landmark's columns is minus its position columns (every model of
+:mod:`sensectl.core.sensors`): H_n = [H_pose, 0 .. -H_p .. 0]. Every matrix below is then
+n x n (A_s and Q_s embedded in the pose block), and :func:`marginal` gives the information of a
+block b of the state, the inverse of the block P_bb of P = Y^{-1} (the Schur complement of Y).
+With no landmark, n = 3 and everything is the paper's.
+
 This module is the readable reference the tests trust; ``sensectl.core.kernels`` holds the
 compiled production versions, tested against it.
 """
@@ -42,6 +51,8 @@ class PathModel:
     speed : constant forward speed v.
     models : (m,) each marker's sensor model (codes of ``sensectl.core.sensors.NAMES``);
         None: every marker a squared range (the paper's).
+    landmarks : the markers whose positions are in the state, in the state's order (marker
+        indices; ``markers`` holds their current estimates); () the paper's n = 3.
     """
 
     markers: FloatArray
@@ -49,10 +60,16 @@ class PathModel:
     W: FloatArray
     speed: float
     models: tuple[int, ...] | None = None
+    landmarks: tuple[int, ...] = ()
 
     @property
     def codes(self) -> tuple[int, ...]:
         return self.models if self.models is not None else (0,) * self.markers.shape[0]
+
+    @property
+    def n(self) -> int:
+        """The state's dimension, 3 + 2 (number of estimated landmarks)."""
+        return 3 + 2 * len(self.landmarks)
 
 
 # --------------------------------------------------------------------------------------------
@@ -90,9 +107,9 @@ def path_samples(
 # --------------------------------------------------------------------------------------------
 
 
-def _a_s(gd: FloatArray) -> FloatArray:
-    """A_s for one point (3, 3) or for stacked tangents (..., 2) -> (..., 3, 3)."""
-    A = np.zeros(gd.shape[:-1] + (3, 3))
+def _a_s(gd: FloatArray, n: int = 3) -> FloatArray:
+    """A_s for one point (n, n) or for stacked tangents (..., 2) -> (..., n, n)."""
+    A = np.zeros(gd.shape[:-1] + (n, n))
     A[..., 0, 2] = -gd[..., 1]
     A[..., 1, 2] = gd[..., 0]
     return A
@@ -102,22 +119,41 @@ def _pose(g: FloatArray, gd: FloatArray) -> FloatArray:
     return np.array([g[0], g[1], np.arctan2(gd[1], gd[0])])
 
 
+def state_rows(q: FloatArray, model: PathModel) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """h (m,), H (m, n) over the whole state and dH/dq (m, n, 3) along the pose q (3,).
+
+    The pose columns are the models' rows (``sensors.reference_rows``); an estimated landmark's
+    columns are minus its position columns (h depends on p - l), so are their derivatives.
+    """
+    h, H3, dH3 = sensors.reference_rows(q, model.markers, model.codes)
+    m = model.markers.shape[0]
+    H = np.zeros((m, model.n))
+    dH = np.zeros((m, model.n, 3))
+    H[:, :3] = H3
+    dH[:, :3, :] = dH3
+    for slot, marker in enumerate(model.landmarks):
+        col = 3 + 2 * slot
+        H[marker, col : col + 2] = -H3[marker, :2]
+        dH[marker, col : col + 2, :] = -dH3[marker, :2, :]
+    return h, H, dH
+
+
 def measurement_information(g: FloatArray, gd: FloatArray, model: PathModel) -> FloatArray:
-    """I = H^T R^{-1} H at the pose (g, atan2(g')) of the path sample (g (2,), g' (2,)), (3, 3)."""
-    _, H, _ = sensors.reference_rows(_pose(g, gd), model.markers, model.codes)
+    """I = H^T R^{-1} H at the pose (g, atan2(g')) of the path sample (g (2,), g' (2,)), (n, n)."""
+    _, H, _ = state_rows(_pose(g, gd), model)
     return np.asarray(H.T @ model.R_inv @ H)
 
 
 def _measurement_information_dot(
     g: FloatArray, gd: FloatArray, gdot: FloatArray, gddot: FloatArray, model: PathModel
 ) -> FloatArray:
-    """dI/dp along the path sample's tangents gdot, gddot (P, 2), shape (P, 3, 3).
+    """dI/dp along the path sample's tangents gdot, gddot (P, 2), shape (P, n, n).
 
     dI/dq_k = dH_k^T R^-1 H + H^T R^-1 dH_k with dH_k = dH/dq_k, and q = (g, atan2(g')), so
     dtheta = (x' dy' - y' dx') / |g'|^2.
     """
-    _, H, dH = sensors.reference_rows(_pose(g, gd), model.markers, model.codes)
-    dI = np.einsum("aik,ab,bj->kij", dH, model.R_inv, H)  # (3, 3, 3): k, i, j
+    _, H, dH = state_rows(_pose(g, gd), model)
+    dI = np.einsum("aik,ab,bj->kij", dH, model.R_inv, H)  # (3, n, n): k, i, j
     dI = dI + np.transpose(dI, (0, 2, 1))
     theta_dot = (gd[0] * gddot[:, 1] - gd[1] * gddot[:, 0]) / (gd @ gd)
     qdot = np.column_stack([gdot, theta_dot])  # (P, 3)
@@ -125,10 +161,10 @@ def _measurement_information_dot(
 
 
 def noise_term(gd: FloatArray, model: PathModel) -> FloatArray:
-    """Q_s = (dt/ds) B V B^T at heading tangent g' (2,), shape (3, 3)."""
+    """Q_s = (dt/ds) B V B^T at heading tangent g' (2,), shape (n, n) (zero off the pose)."""
     W = model.W
     n = float(np.hypot(gd[0], gd[1]))
-    Q = np.zeros((3, 3))
+    Q = np.zeros((model.n, model.n))
     Q[:2, :2] = W[0, 0] * np.outer(gd, gd) / n
     Q[:2, 2] = W[0, 1] * gd
     Q[2, :2] = W[0, 1] * gd
@@ -141,7 +177,7 @@ def _noise_term_dot(gd: FloatArray, gddot: FloatArray, model: PathModel) -> Floa
     n = float(np.hypot(gd[0], gd[1]))
     ndot = gddot @ gd / n  # (P,)
     outer = np.einsum("pi,j->pij", gddot, gd)
-    Q = np.zeros((gddot.shape[0], 3, 3))
+    Q = np.zeros((gddot.shape[0], model.n, model.n))
     Q[:, :2, :2] = W[0, 0] * (
         (outer + np.transpose(outer, (0, 2, 1))) / n
         - np.outer(gd, gd)[None] * (ndot / n**2)[:, None, None]
@@ -153,8 +189,8 @@ def _noise_term_dot(gd: FloatArray, gddot: FloatArray, model: PathModel) -> Floa
 
 
 def riccati_rhs(Y: FloatArray, g: FloatArray, gd: FloatArray, model: PathModel) -> FloatArray:
-    """dY/ds of eq. (7) written in s (module docstring), shape (3, 3)."""
-    A = _a_s(gd)
+    """dY/ds of eq. (7) written in s (module docstring), shape (n, n)."""
+    A = _a_s(gd, model.n)
     c = float(np.hypot(gd[0], gd[1])) / model.speed
     Q = noise_term(gd, model)
     return -Y @ A - A.T @ Y + c * measurement_information(g, gd, model) - Y @ Q @ Y
@@ -169,9 +205,9 @@ def _riccati_rhs_dot(
     gddot: FloatArray,
     model: PathModel,
 ) -> FloatArray:
-    """Directional derivatives of :func:`riccati_rhs` (eq. 19), shape (P, 3, 3)."""
-    A = _a_s(gd)
-    Ad = _a_s(gddot)
+    """Directional derivatives of :func:`riccati_rhs` (eq. 19), shape (P, n, n)."""
+    A = _a_s(gd, model.n)
+    Ad = _a_s(gddot, model.n)
     n = float(np.hypot(gd[0], gd[1]))
     c = n / model.speed
     cdot = gddot @ gd / (n * model.speed)
@@ -210,15 +246,15 @@ def cre_information(
 
     Returns
     -------
-    Y : ndarray, shape (3, 3)
-    dY : ndarray, shape (2N, 3, 3)
+    Y : ndarray, shape (n, n)
+    dY : ndarray, shape (2N, n, n)
         dY / dp, p = (x_1 .. x_N, y_1 .. y_N).
     """
     s, h = rk4_nodes(s_t, n_steps)
     (g, gd), (gt, gdt) = path_samples(ctrl, knots, degree, s, 1)
     P = 2 * ctrl.shape[0]
     Y = np.array(Y_t, dtype=float)
-    dY = np.zeros((P, 3, 3))
+    dY = np.zeros((P, model.n, model.n))
 
     def f(i: int, Yi: FloatArray, dYi: FloatArray) -> tuple[FloatArray, FloatArray]:
         return (
@@ -252,12 +288,12 @@ def cre_information_ivp(
 
     def rhs(s: float, y: FloatArray) -> FloatArray:
         (g, gd), _ = path_samples(ctrl, knots, degree, np.array([s]), 1)
-        return riccati_rhs(y.reshape(3, 3), g[0], gd[0], model).ravel()
+        return riccati_rhs(y.reshape(model.n, model.n), g[0], gd[0], model).ravel()
 
     sol = solve_ivp(
         rhs, (s_t, 1.0), np.asarray(Y_t, float).ravel(), method="Radau", rtol=rtol, atol=atol
     )
-    Y = sol.y[:, -1].reshape(3, 3)
+    Y = sol.y[:, -1].reshape(model.n, model.n)
     return np.asarray(0.5 * (Y + Y.T))
 
 
@@ -273,25 +309,26 @@ def observability_gramian(
 
     Returns
     -------
-    G : ndarray, shape (3, 3)
-    dG : ndarray, shape (2N, 3, 3)
+    G : ndarray, shape (n, n)
+    dG : ndarray, shape (2N, n, n)
     """
     s, h = rk4_nodes(s_t, n_steps)
     (g, gd), (gt, gdt) = path_samples(ctrl, knots, degree, s, 1)
     P = 2 * ctrl.shape[0]
-    S = np.eye(3)
-    G = np.zeros((3, 3))
-    dS = np.zeros((P, 3, 3))
-    dG = np.zeros((P, 3, 3))
+    n = model.n
+    S = np.eye(n)
+    G = np.zeros((n, n))
+    dS = np.zeros((P, n, n))
+    dG = np.zeros((P, n, n))
 
     def f(
         i: int, Si: FloatArray, dSi: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        A = _a_s(gd[i])
-        Ad = _a_s(gdt[i])
-        n = float(np.hypot(gd[i][0], gd[i][1]))
-        c = n / model.speed
-        cdot = gdt[i] @ gd[i] / (n * model.speed)
+        A = _a_s(gd[i], n)
+        Ad = _a_s(gdt[i], n)
+        norm = float(np.hypot(gd[i][0], gd[i][1]))
+        c = norm / model.speed
+        cdot = gdt[i] @ gd[i] / (norm * model.speed)
         HRH = measurement_information(g[i], gd[i], model)
         HRHd = _measurement_information_dot(g[i], gd[i], gt[i], gdt[i], model)
         SdT = np.transpose(dSi, (0, 2, 1))
@@ -356,3 +393,31 @@ def schatten_gradient(M: FloatArray, dM: FloatArray, mu: float) -> tuple[float, 
     # weights w_i = (sum lambda^mu)^(1/mu-1) lambda_i^(mu-1), scaled to avoid overflow
     weights = total ** (1.0 / mu - 1.0) * ratio ** (mu - 1.0)
     return value, dlam @ weights
+
+
+# --------------------------------------------------------------------------------------------
+# The information of a block of the state (the marginal information)
+# --------------------------------------------------------------------------------------------
+
+
+def marginal(M: FloatArray, block: tuple[int, ...]) -> FloatArray:
+    """The information of the state block b that M = P^{-1} (n, n) holds: S = (P_bb)^{-1},
+    the Schur complement of M's other block, shape (|b|, |b|); M itself when b is the whole
+    state."""
+    if len(block) == M.shape[0]:
+        return np.asarray(M[np.ix_(block, block)])
+    P = np.linalg.inv(M)
+    return np.asarray(np.linalg.inv(P[np.ix_(block, block)]))
+
+
+def marginal_gradient(
+    M: FloatArray, dM: FloatArray, block: tuple[int, ...]
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`marginal` S and its derivatives for dM (P, n, n): dS = S E^T P dM P E S with P =
+    M^{-1} and E the block's columns of the identity (from d(X^{-1}) = -X^{-1} dX X^{-1},
+    twice); shapes (|b|, |b|) and (P, |b|, |b|)."""
+    S = marginal(M, block)
+    if len(block) == M.shape[0]:
+        return S, np.asarray(dM[:, block][:, :, block])
+    G = np.linalg.inv(M)[:, block] @ S  # P E S, (n, |b|)
+    return S, np.asarray(np.einsum("ia,pij,jb->pab", G, dM, G))

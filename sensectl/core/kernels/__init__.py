@@ -19,6 +19,13 @@ module             what                                        reference
 :mod:`.quadrature` tasks 1-3: coherency, regularity, energy    ``tasks.coherency``,
                    (+ keep-out barrier)                        ``regularity``, ``keep_out``,
                                                                ``energy``
+:mod:`.state`      the augmented state (pose + k landmarks):   ``information.state_rows``,
+                   its spec, c I over n = 3 + 2k per node,     ``measurement_information``
+                   the cotangents of the node terms
+:mod:`.marginal`   ||S||_mu of a block's marginal information  ``information.marginal``,
+                   S = (P_bb)^-1 and dJ/dM, any n              ``marginal_gradient``
+:mod:`.riccati_n`  CRE (and CG, W = 0) over any n, adjoint     ``information.cre_information``
+:mod:`.gramian_n`  OG over any n, adjoint                      ``information.observability_gramian``
 :mod:`.composition` strict-priority composition                ``tasks.prioritized_velocity``
 :mod:`.law`        one whole update of the task law            ``planners.law_step`` composed of
                                                                the references
@@ -38,6 +45,18 @@ either moves the closed loop's numbers at the rounding level. Every other kernel
 basis with the runtime degree. The information gradients are the exact derivatives of
 the discrete RK4 solutions (forward sensitivities in the reference, a discrete adjoint here: one
 forward and one backward sweep, see :mod:`.riccati`).
+
+The state
+---------
+:mod:`.riccati` and :mod:`.gramian` keep the 3 x 3 pose information as six scalars (the paper's
+problem, every shipped scenario). :mod:`.riccati_n` and :mod:`.gramian_n` take the augmented
+state q = (x, y, theta, l_1 .. l_k) of estimated landmarks and measure any block of it by its
+marginal information; they use its structure (static landmarks: A_s touches the heading's row
+and column only; process noise on the pose only, of rank 2) so that a stage costs O(n) and the
+landmark block O(k^2) per step, not O(n^3): on 200 steps, n = 9 costs about 5x and n = 13
+about 8x the paper's kernel at n = 3 (``benchmarks/run.py``: ``cre_cost_grad_ratio_n9``,
+``_n13``). At n = 3 they agree with the paper's kernels to rounding, which stay the ones the
+runs call.
 """
 
 from __future__ import annotations

@@ -1,0 +1,336 @@
+"""The augmented state q = (x, y, theta, l_1 .. l_k) as the compiled kernels see it: its spec and
+the per-node measurement information over the whole state, compiled.
+
+A marker whose position is estimated is a *landmark* of the state: its two coordinates follow
+the pose's three, in the order of ``StateSpec.landmarks`` (n = 3 + 2k). Landmarks are static
+(their rows of A_s and of Q_s are zero) and a marker's measurement depends on the pose and on
+p - l, so its row over the landmark's columns is minus its position columns (every model of
+:mod:`sensectl.core.sensors`); so are their derivatives along the pose. Reference:
+``information.state_rows`` and ``information.measurement_information``.
+
+Storage. A symmetric n x n matrix of the kernels is kept as its pose columns (n, 3) (rows 3..
+hold the landmark-pose block, rows 0..2 the pose block) and its landmark block (2k, 2k). The
+measurement information c I (I = H^T R^-1 H) is zero in the landmark block except where R^-1
+couples two landmarks' markers (the 2 x 2 diagonal blocks when R is diagonal): ``pairs`` lists
+those (slot j, slot l), both orders, and only they are read. Per node, :func:`state_nodes`
+keeps ``par`` and ``dpar`` of :mod:`.horizon` (the pose block of c I and of c dI/dx, c dI/dy,
+c dI/dtheta), ``CP`` (n_nodes, n, 3), the pose columns of c I, and ``CL`` (n_nodes, len(pairs),
+2, 2), its landmark blocks; the landmark rows of c dI/dq are taken again from the measurement
+rows when the cotangents need them (:func:`state_cotangents`): storing them (3 n^2 per node)
+made the kernels' tables outgrow the caches, and the allocator's trimming of them cost more
+than the arithmetic. The kernels allocate their large tables (CP, the stage states, the
+cotangents' pose columns) as one block: C's allocator returns a freed block below twice the
+largest one it has seen to the heap without trimming it, so the next call finds it (measured:
+separate tables of n >= 11 spent half of each call in page faults).
+A node where a marker's measurement is singular holds NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sensectl.core._jit import jit, jit_inline
+from sensectl.core.kernels.horizon import CDT, CDX, CDY, CI, DX, DY, INV_N2, horizon_nodes
+from sensectl.core.kernels.specs import InformationSpec, SplineSpec
+from sensectl.core.sensors import measurement_row
+from sensectl.core.types import FloatArray
+
+IntArray = NDArray[np.int64]
+
+#: The most columns a marker's row touches: the pose's three and its landmark's two.
+ROW_WIDTH = 5
+
+
+class StateSpec(NamedTuple):
+    """What the general-n kernels add to :class:`~.specs.InformationSpec`.
+
+    landmarks (k,): the markers (indices into ``InformationSpec.markers``, which then hold their
+    current estimates) whose positions are states 3 + 2j, 4 + 2j; block (n_b,): the states whose
+    marginal information the criterion measures (sorted, distinct; all n of them: the whole
+    information matrix).
+    """
+
+    landmarks: IntArray
+    block: IntArray
+
+
+StateArg = StateSpec | tuple[Any, ...]
+
+
+def state_size(landmarks: IntArray) -> int:
+    """n = 3 + 2 k for k estimated landmarks."""
+    return 3 + 2 * int(np.asarray(landmarks).shape[0])
+
+
+@jit_inline
+def _path_point(ctrl: FloatArray, span: IntArray, B: FloatArray, i: int) -> tuple[float, float]:
+    """gamma(s_i) from the basis samples of :func:`.spline.sample_basis`."""
+    n_basis = B.shape[2]
+    base = span[i] - (n_basis - 1)
+    gx = 0.0
+    gy = 0.0
+    for j in range(n_basis):
+        gx += B[i, 0, j] * ctrl[base + j, 0]
+        gy += B[i, 0, j] * ctrl[base + j, 1]
+    return gx, gy
+
+
+@jit
+def landmark_pairs(landmarks: IntArray, R_inv: FloatArray) -> IntArray:
+    """The (slot j, slot l) pairs, both orders, whose markers R^-1 couples (j = l included when
+    the marker's R^-1 entry is non-zero): where c I's landmark block may be non-zero."""
+    k = landmarks.shape[0]
+    count = 0
+    for j in range(k):
+        for o in range(k):
+            if R_inv[landmarks[j], landmarks[o]] != 0.0:
+                count += 1
+    pairs = np.empty((count, 2), np.int64)
+    e = 0
+    for j in range(k):
+        for o in range(k):
+            if R_inv[landmarks[j], landmarks[o]] != 0.0:
+                pairs[e, 0] = j
+                pairs[e, 1] = o
+                e += 1
+    return pairs
+
+
+@jit_inline
+def _unpack(table: FloatArray, i: int, col: int, out: FloatArray) -> None:
+    """out[:3, :3] = the symmetric 3 x 3 matrix stored at table[i, col : col + 6]."""
+    e = col
+    for a in range(3):
+        for b in range(a, 3):
+            out[a, b] = table[i, e]
+            out[b, a] = table[i, e]
+            e += 1
+
+
+@jit_inline
+def _rows(info: InformationSpec, needed: Any, gx: float, gy: float, theta: float,
+          Hs: FloatArray, dHs: FloatArray) -> bool:
+    """The pose values Hs[a] (3,) and derivatives dHs[a, q, u] = d H_u / d q (q: x, y, theta)
+    of the measurement rows of the ``needed`` markers at the pose (gx, gy, theta); a landmark's
+    columns are -Hs[a, :2] (its derivatives -dHs[a, :, :2]). False where one is singular."""
+    ok_all = True
+    for a in range(info.markers.shape[0]):
+        if not needed[a]:
+            continue
+        ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = measurement_row(
+            info.models[a], gx, gy, theta, info.markers[a, 0], info.markers[a, 1]
+        )
+        ok_all = ok_all and ok
+        Hs[a, 0] = h0
+        Hs[a, 1] = h1
+        Hs[a, 2] = h2
+        dHs[a, 0, 0] = d00
+        dHs[a, 1, 0] = d01
+        dHs[a, 2, 0] = d02
+        dHs[a, 0, 1] = d10
+        dHs[a, 1, 1] = d11
+        dHs[a, 2, 1] = d12
+        dHs[a, 0, 2] = d20
+        dHs[a, 1, 2] = d21
+        dHs[a, 2, 2] = d22
+    return ok_all
+
+
+@jit
+def needed_markers(landmarks: IntArray, R_inv: FloatArray) -> Any:
+    """(m,) bool: the landmarks' markers and those R^-1 couples to one (the rows that the
+    landmark rows of c I read)."""
+    m = R_inv.shape[0]
+    needed = np.zeros(m, np.bool_)
+    for j in range(landmarks.shape[0]):
+        a = landmarks[j]
+        needed[a] = True
+        for b in range(m):
+            if R_inv[a, b] != 0.0:
+                needed[b] = True
+    return needed
+
+
+@jit_inline
+def _node_pose(ctrl: FloatArray, span: IntArray, B: FloatArray, par: FloatArray, i: int,
+               inv_v: float) -> tuple[float, float, float, float]:
+    """gamma(s_i), the heading atan2(y', x') and c = |gamma'| / v at node i."""
+    gx, gy = _path_point(ctrl, span, B, i)
+    dx = par[i, DX]
+    dy = par[i, DY]
+    return gx, gy, math.atan2(dy, dx), math.sqrt(dx * dx + dy * dy) * inv_v
+
+
+@jit
+def state_nodes(
+    ctrl: FloatArray, spline: SplineSpec, s_t: float, n_steps: int, info: InformationSpec,
+    landmarks: IntArray, pairs: IntArray, CP: FloatArray,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """span, B, par, dpar of :func:`.horizon.horizon_nodes`; fills CP (n_nodes, n, 3), the pose
+    columns of c I at the 2 n_steps + 1 RK4 nodes over [s_t, 1], and returns CL (n_nodes,
+    len(pairs), 2, 2), its landmark block's 2 x 2 blocks ``pairs`` (module docstring).
+
+    The pose block is :func:`.horizon.horizon_nodes`'s (H's pose columns do not depend on what
+    is estimated); only the landmarks' rows are computed here, from the rows of the landmarks'
+    markers and of the markers R^-1 couples them to."""
+    span, B, par, dpar = horizon_nodes(ctrl, spline, s_t, n_steps, info)
+    m = info.markers.shape[0]
+    k = landmarks.shape[0]
+    n_nodes = span.shape[0]
+    needed = needed_markers(landmarks, info.R_inv)
+    Hs = np.zeros((m, 3))
+    dHs = np.zeros((m, 3, 3))
+    CL = np.zeros((n_nodes, pairs.shape[0], 2, 2))
+    inv_v = 1.0 / info.speed
+    for i in range(n_nodes):
+        CP[i] = 0.0
+        _unpack(par, i, CI, CP[i])
+        if k == 0:
+            continue
+        gx, gy, theta, c = _node_pose(ctrl, span, B, par, i, inv_v)
+        if not (_rows(info, needed, gx, gy, theta, Hs, dHs) and not math.isnan(par[i, CI])):
+            CP[i] = np.nan
+            CL[i] = np.nan
+            continue
+        for j in range(k):  # rows 3 + 2j + u of c I = c H^T R^-1 H: H's are -Hs[a, u]
+            a = landmarks[j]
+            for b in range(m):
+                r = c * info.R_inv[a, b]
+                if r == 0.0:
+                    continue
+                for u in range(2):
+                    hu = -r * Hs[a, u]
+                    for w in range(3):
+                        CP[i, 3 + 2 * j + u, w] += hu * Hs[b, w]
+        for e in range(pairs.shape[0]):
+            a = landmarks[pairs[e, 0]]
+            b = landmarks[pairs[e, 1]]
+            r = c * info.R_inv[a, b]
+            for u in range(2):
+                for v in range(2):
+                    CL[i, e, u, v] = r * Hs[a, u] * Hs[b, v]
+    return span, B, par, dpar, CL
+
+
+@jit_inline
+def landmark_sum(YL: FloatArray, weight: FloatArray, CL: FloatArray, pairs: IntArray) -> None:
+    """YL (2k, 2k) += sum_i weight[i] c I_i over the landmark blocks ``pairs``."""
+    for i in range(CL.shape[0]):
+        wi = weight[i]
+        for e in range(pairs.shape[0]):
+            j = 2 * pairs[e, 0]
+            o = 2 * pairs[e, 1]
+            for u in range(2):
+                for v in range(2):
+                    YL[j + u, o + v] += wi * CL[i, e, u, v]
+
+
+@jit_inline
+def _table_inner(L: FloatArray, table: FloatArray, i: int, col: int) -> float:
+    """<L[:3, :3], S> for the symmetric S stored at table[i, col : col + 6]."""
+    value: float = (L[0, 0] * table[i, col] + L[1, 1] * table[i, col + 3]
+                    + L[2, 2] * table[i, col + 5] + (L[0, 1] + L[1, 0]) * table[i, col + 1]
+                    + (L[0, 2] + L[2, 0]) * table[i, col + 2]
+                    + (L[1, 2] + L[2, 1]) * table[i, col + 4])
+    return value
+
+
+@jit
+def state_cotangents(
+    LP: FloatArray, weight: FloatArray, LL: FloatArray, pairs: IntArray, ctrl: FloatArray,
+    span: IntArray, B: FloatArray, par: FloatArray, dpar: FloatArray, CP: FloatArray,
+    CL: FloatArray, info: InformationSpec, landmarks: IntArray, bar: FloatArray,
+) -> None:
+    """Add to bar (n_nodes, 4) = dJ/d(x, y, x', y') the measurement information's part.
+
+    The summed cotangent of the stage terms <Lambda, c I> at node i is given by its pose
+    columns LP[i] (n_nodes, n, 3) and by weight[i] LL, its landmark block (LL (2k, 2k) is the
+    same at every stage: no stage touches it). As :func:`.horizon.information_cotangents` for
+    n = 3: <L, c dI/dx>, <L, c dI/dy> along the position, <L, c dI/dtheta> along
+    theta = atan2(y', x') and <L, c I> g' / |g'|^2 through c = |g'| / v. The pose block's
+    c dI/dq are ``dpar``'s; the landmark rows' are taken from the measurement rows again
+    (cheaper than storing them)."""
+    m = info.markers.shape[0]
+    k = landmarks.shape[0]
+    n = LP.shape[1]
+    needed = needed_markers(landmarks, info.R_inv)
+    Hs = np.zeros((m, 3))
+    dHs = np.zeros((m, 3, 3))
+    inv_v = 1.0 / info.speed
+    for i in range(LP.shape[0]):
+        L = LP[i]
+        wl = weight[i]
+        t = _table_inner(L, par, i, CI)
+        gx = _table_inner(L, dpar, i, CDX)
+        gy = _table_inner(L, dpar, i, CDY)
+        gt = _table_inner(L, dpar, i, CDT)
+        if k > 0:
+            for a in range(3, n):  # the landmark-pose block, twice
+                t += 2.0 * (L[a, 0] * CP[i, a, 0] + L[a, 1] * CP[i, a, 1] + L[a, 2] * CP[i, a, 2])
+            for e in range(pairs.shape[0]):
+                j = 2 * pairs[e, 0]
+                o = 2 * pairs[e, 1]
+                t += wl * (LL[j, o] * CL[i, e, 0, 0] + LL[j, o + 1] * CL[i, e, 0, 1]
+                           + LL[j + 1, o] * CL[i, e, 1, 0] + LL[j + 1, o + 1] * CL[i, e, 1, 1])
+            px, py, theta, c = _node_pose(ctrl, span, B, par, i, inv_v)
+            if not _rows(info, needed, px, py, theta, Hs, dHs):
+                gx = np.nan
+                gy = np.nan
+                gt = np.nan
+            else:
+                for j in range(k):
+                    a = landmarks[j]
+                    for b in range(m):
+                        r = c * info.R_inv[a, b]
+                        if r == 0.0:
+                            continue
+                        for u in range(2):
+                            row = 3 + 2 * j + u
+                            hu = -Hs[a, u]
+                            for w in range(3):
+                                lw = 2.0 * r * L[row, w]
+                                hw = Hs[b, w]
+                                gx += lw * (hu * dHs[b, 0, w] - dHs[a, 0, u] * hw)
+                                gy += lw * (hu * dHs[b, 1, w] - dHs[a, 1, u] * hw)
+                                gt += lw * (hu * dHs[b, 2, w] - dHs[a, 2, u] * hw)
+                for e in range(pairs.shape[0]):
+                    jj = pairs[e, 0]
+                    oo = pairs[e, 1]
+                    a = landmarks[jj]
+                    b = landmarks[oo]
+                    r = wl * c * info.R_inv[a, b]
+                    for u in range(2):
+                        hu = Hs[a, u]
+                        for v in range(2):
+                            lv = r * LL[2 * jj + u, 2 * oo + v]
+                            hv = Hs[b, v]
+                            gx += lv * (hu * dHs[b, 0, v] + dHs[a, 0, u] * hv)
+                            gy += lv * (hu * dHs[b, 1, v] + dHs[a, 1, u] * hv)
+                            gt += lv * (hu * dHs[b, 2, v] + dHs[a, 2, u] * hv)
+        dx = par[i, DX]
+        dy = par[i, DY]
+        inv_n2 = par[i, INV_N2]
+        bar[i, 0] += gx
+        bar[i, 1] += gy
+        bar[i, 2] += (t * dx - gt * dy) * inv_n2
+        bar[i, 3] += (t * dy + gt * dx) * inv_n2
+
+
+@jit
+def assemble(P: FloatArray, LB: FloatArray) -> FloatArray:
+    """The symmetric (n, n) matrix of pose columns P (n, 3) and landmark block LB (2k, 2k)."""
+    n = P.shape[0]
+    M = np.empty((n, n))
+    for a in range(n):
+        for j in range(3):
+            value = 0.5 * (P[a, j] + P[j, a]) if a < 3 else P[a, j]
+            M[a, j] = value
+            M[j, a] = value
+    for a in range(3, n):
+        for b in range(3, n):
+            M[a, b] = 0.5 * (LB[a - 3, b - 3] + LB[b - 3, a - 3])
+    return M
