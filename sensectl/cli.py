@@ -4,7 +4,8 @@ Commands: ``validate``, ``schema``, ``run``, ``sweep``, ``report``, ``view`` (``
 "Results contract"). stdout carries each command's result (tables, paths, JSON); progress bars,
 notes and errors go to stderr. Exit codes: 0 success; 2 the command could not start (bad input,
 an unusable output folder, an unreachable Dask scheduler, damaged files given to ``report`` or
-``view``): nothing is written; 1 some run not ``ok`` (after all the others finished), or a fault
+``view``, a folder whose links or names lead outside it, :mod:`sensectl.safepath`): nothing is
+written; 1 some run not ``ok`` (after all the others finished), or a fault
 of the environment stopped the command after it started (disk full, a folder made read-only or
 deleted, the Dask scheduler or every worker lost): finished runs are kept and the same command
 resumes; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
@@ -628,6 +629,7 @@ def view(
         _fail(f"{folder}: no such run folder or results folder")
     one_run = (folder / "recording.rrd").is_file() or (folder / "summary.json").is_file()
     if one_run:
+        _refuse_unsafe_run(folder)
         if seed is not None or point is not None:
             option = "--seed" if seed is not None else "--point"
             _fail(f"{option}: {folder} is one run's folder; give the results folder (the one "
@@ -652,6 +654,18 @@ def view(
         from sensectl.recording.combined import ViewError
 
         _fail(str(exc), code=2 if isinstance(exc, ViewError) else 1, exc=exc)
+
+
+def _refuse_unsafe_run(run_dir: Path) -> None:
+    """Exit 2 with one line when the results folder of ``run_dir`` (or the run folder alone)
+    holds a symbolic link leading outside it or a badly named folder
+    (:func:`sensectl.safepath.check_run_folder`)."""
+    from sensectl.safepath import UnsafeFolderError, check_run_folder
+
+    try:
+        check_run_folder(run_dir)
+    except UnsafeFolderError as exc:
+        _fail(str(exc), exc=exc)
 
 
 def _view_run(run_dir: Path, *, web: bool, web_port: int, grpc_port: int, bind: str) -> None:

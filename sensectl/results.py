@@ -49,6 +49,8 @@ OPTIMUM = "optimum.parquet"
 LOCK = ".lock"
 RUNS = "runs"
 REPORT = "report"
+#: The side-by-side recordings of ``sensectl view DIR`` (:mod:`sensectl.recording.combined`).
+VIEWS = "views"
 
 #: Packages whose versions the manifest records (the numbers depend on them).
 RECORDED_PACKAGES = ("numpy", "scipy", "numba", "pandas", "pyarrow", "pydantic")

@@ -10,7 +10,10 @@ allowed. This module holds the :class:`Scenario` model (its cross-field rules,
 happens here, at the edge, and only here, raising :class:`ScenarioError` with one line per
 problem (:mod:`sensectl.scenario_errors`), e.g. ``markers.noise[1]: must be > 0``. It
 re-exports the section models, ``CONFIG_SECTIONS`` and ``ScenarioError``, so callers import
-from here alone. Layering: this module imports :mod:`sensectl.config` and the three
+from here alone. The ``name`` becomes a folder (``results/<name>``), so it follows
+:data:`sensectl.safepath.NAME` (letters, digits, ``_ . -``, not starting with ``.``: no path
+separator, ``..``, absolute path or control character can take a run outside ``--out``).
+Layering: this module imports :mod:`sensectl.config`, :mod:`sensectl.safepath` and the three
 ``sensectl.scenario_*`` modules (and pydantic, tomllib), nothing else from sensectl.
 """
 
@@ -38,6 +41,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from sensectl.config import DEFAULT_PLANNERS, PLANNER_NAMES, RunConfig, SensingConfig
+from sensectl.safepath import NAME_PATTERN, NAME_RULE, name_problem
 from sensectl.scenario_errors import (
     Loc,
     ScenarioError,
@@ -92,8 +96,6 @@ _NOT_DIGESTED = (("seeds",), ("planners",), ("simulation", "record"))
 #: periods such as 0.03 / 0.01 = 2.9999999999999996 must pass, 0.015 / 0.01 must not.
 PERIOD_MULTIPLE_RTOL = 1e-9
 
-_NAME = re.compile(r"[A-Za-z0-9_.-]+")
-
 
 class Scenario(BaseModel):
     """A validated scenario: one base run configuration, its seeds, planners and sweep grid.
@@ -107,7 +109,8 @@ class Scenario(BaseModel):
 
     name: Annotated[str, Strict()] = Field(
         description="Scenario name, used as the results folder: letters, digits, '_', '.', "
-                    "'-' (not only dots). Required.")
+                    "'-', not starting with '.'. Required.",
+        json_schema_extra={"pattern": f"^{NAME_PATTERN}$"})
     seed: Integer = Field(
         default=_DEFAULTS.seed, ge=0,
         description="Base entropy of every random stream (integer >= 0).")
@@ -155,12 +158,15 @@ class Scenario(BaseModel):
     @field_validator("name")
     @classmethod
     def _check_name(cls, name: str) -> str:
+        """:data:`sensectl.safepath.NAME`: the name is a folder below ``results/``; a path
+        separator, ``..``, an absolute path, a NUL or other control character or a leading dot
+        is refused, naming the field."""
         if not name:
             raise PydanticCustomError("bad_name", "must not be empty")
-        if not _NAME.fullmatch(name) or set(name) == {"."}:
+        if name_problem(name) is not None:
             raise PydanticCustomError(
-                "bad_name", "must use only letters, digits, '_', '.', '-' and not be only "
-                            "dots (it names the results folder), got {got}", {"got": repr(name)})
+                "bad_name", "must use {rule} (it names the results folder), got {got}",
+                {"rule": NAME_RULE, "got": repr(name)})
         return name
 
     @field_validator("planners")
@@ -221,7 +227,8 @@ class Scenario(BaseModel):
                               for x, y in m.positions),
                 models=m.resolved_models(),
                 keep_out=m.keep_out,
-                measurement_noise=tuple(m.scale * n for n in m.noise),
+                measurement_noise=tuple(tuple(m.scale * x for x in n) if isinstance(n, tuple)
+                                        else m.scale * n for n in m.noise),
                 actuation_noise=(a.scale * a.noise[0], a.scale * a.noise[1])),
             **{name: _copy_section(getattr(self, name), config_type)
                for name, config_type in CONFIG_SECTIONS.items()},

@@ -94,7 +94,7 @@ __all__ = [
 
 APPLICATION_ID = "sensectl"
 #: Folder of the cached side-by-side recordings, inside the results folder.
-VIEWS = "views"
+VIEWS = results.VIEWS
 #: Simulated seconds between two drawn states of the map (the plots keep every step).
 DISPLAY_PERIOD = 0.05
 #: Vertices of a drawn trail at most (older ones decimated).
@@ -155,8 +155,16 @@ class SeedRuns:
 
 
 def _manifest(root: Path) -> dict[str, Any]:
+    """The folder's manifest, once :func:`sensectl.safepath.check_results_folder` found nothing
+    in it leading outside it (a symbolic link, a bad folder name), before anything is read."""
+    from sensectl.safepath import UnsafeFolderError, check_results_folder
+
     if not root.is_dir():
         raise ViewError(f"{root}: no such results folder")
+    try:
+        check_results_folder(root, summaries=False)
+    except UnsafeFolderError as exc:
+        raise ViewError(str(exc)) from None
     manifest = results.read_manifest(root) if (root / results.MANIFEST).exists() else None
     if manifest is None or not isinstance(manifest.get("scenario"), dict):
         raise ViewError(f"{root}: not a results folder (no readable {results.MANIFEST}; "

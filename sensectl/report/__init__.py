@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sensectl import numeric_env, results
+from sensectl import numeric_env, results, safepath
 from sensectl.report import ablation, figures, latex, paper_fit, render, stats
 from sensectl.report.blocks import Block
 from sensectl.runresult import NUMERIC_ENV, NUMERIC_ENVIRONMENT, SUMMARY_COLUMNS
@@ -440,9 +440,16 @@ def _mark_damaged(res: results.Results) -> tuple[results.Results, tuple[str, ...
 
 def _load(root: Path) -> tuple[results.Results, tuple[str, ...]]:
     """The folder's results with damaged runs marked (:func:`_mark_damaged`), and the notes for
-    the user; a stale ``summary.parquet`` is rebuilt first (:func:`_refresh_summary`)."""
+    the user; a stale ``summary.parquet`` is rebuilt first (:func:`_refresh_summary`). A folder
+    holding a symbolic link that leads outside it, or names that would (a planner, point or
+    seed of a summary, a run folder's name), is refused first
+    (:func:`sensectl.safepath.check_results_folder`): nothing is read or written."""
     if not root.is_dir():
         raise ReportError(f"not a results folder: {root}")
+    try:  # before anything is read or written: nothing in the folder may lead outside it
+        safepath.check_results_folder(root)
+    except safepath.UnsafeFolderError as exc:
+        raise ReportError(str(exc)) from None
     refreshed = _refresh_summary(root)
     try:
         res, notes = _mark_damaged(results.load(root))

@@ -165,7 +165,18 @@ def _open_folder(scenario: Scenario, request: SweepRequest, root: Path,
     """Create the folder, take its lock (released by ``stack``), check its digest and layout
     (refusing another scenario's, or with ``force`` clearing it; a folder holding the legacy
     digest resumes), warn about another numeric environment and remove stale temporaries.
-    Returns the lock and the previous manifest (``None`` for a new folder)."""
+    Returns the lock and the previous manifest (``None`` for a new folder). A folder that
+    exists is refused first, with nothing written, when a symbolic link in it (``.lock``,
+    ``runs/...``, ``views/``, ``report/``) leads outside it, or a run folder is badly named
+    (:func:`sensectl.safepath.check_results_folder`): a folder received from someone else must
+    not make the sweep write elsewhere."""
+    from sensectl.safepath import UnsafeFolderError, check_results_folder
+
+    if root.is_dir():
+        try:
+            check_results_folder(root, summaries=False, refusing="refusing to write into it")
+        except UnsafeFolderError as exc:
+            raise OutputFolderError(str(exc)) from None
     try:
         root.mkdir(parents=True, exist_ok=True)
         lock = FolderLock(root).acquire()

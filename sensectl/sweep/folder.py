@@ -83,6 +83,8 @@ def check_output_dir(path: Path) -> list[str]:
     return []
 
 
+#: Open flag that refuses a symbolic link as the last component (``O_NOFOLLOW``; 0 where absent).
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 #: Bytes the lock file holds while a sweep runs, given back (:meth:`FolderLock.free_reserve`)
 #: when the disk fills up, so that the manifest can still be marked ``interrupted``.
 RESERVE = 256 * 1024
@@ -107,7 +109,9 @@ class FolderLock:
         closed at once): a sweep keeps no file open for writing, so that the file system can
         still be remounted read-only under it (the sweep then stops and says so).
         """
-        fd = os.open(self.path, os.O_RDONLY | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        # O_NOFOLLOW: a ``.lock`` that is a symbolic link (a folder from elsewhere) is refused
+        # (ELOOP), never truncated through
+        fd = os.open(self.path, os.O_RDONLY | os.O_CREAT | os.O_CLOEXEC | _NOFOLLOW, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
@@ -121,7 +125,7 @@ class FolderLock:
                 ) from None
             raise
         try:
-            pid = os.open(self.path, os.O_WRONLY | os.O_TRUNC | os.O_CLOEXEC)
+            pid = os.open(self.path, os.O_WRONLY | os.O_TRUNC | os.O_CLOEXEC | _NOFOLLOW)
             try:
                 os.write(pid, self._pid_line())
                 with contextlib.suppress(OSError):  # a disk already full keeps no reserve

@@ -25,7 +25,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
                        "sensectl.scenario_sections", "sensectl.scenario_grid",
                        "sensectl.sweep", "sensectl.results",
                        "sensectl.recording", "sensectl.report", "sensectl.palette",
-                       "sensectl.forkserver", "sensectl.warmup")),
+                       "sensectl.forkserver", "sensectl.warmup", "sensectl.safepath")),
     ("cli", ("sensectl.cli", "sensectl.cli_options")),
 )
 RANK = {name: i for i, (name, _) in enumerate(LAYERS)}

@@ -412,10 +412,10 @@ MISTAKES: list[tuple[str, str | dict[str, Any], Any, list[str]]] = [
     ("duplicate-planner", "planners", ["og", "cre", "og"], ["planners[2]: duplicate planner 'og'"]),
     ("no-planners", "planners", [], ["planners: must not be empty"]),
     ("name-with-space", "name", "table 1",
-     ["name: must use only letters, digits, '_', '.', '-' and not be only dots (it names the "
+     ["name: must use only letters, digits, '_', '.', '-' and not start with '.' (it names the "
       "results folder), got 'table 1'"]),
     ("name-dots", "name", "..",
-     ["name: must use only letters, digits, '_', '.', '-' and not be only dots (it names the "
+     ["name: must use only letters, digits, '_', '.', '-' and not start with '.' (it names the "
       "results folder), got '..'"]),
     ("empty-name", "name", "", ["name: must not be empty"]),
     ("section-not-a-table", "robot", 3, ["robot: expected a table, got 3"]),
@@ -630,13 +630,14 @@ def test_every_field_has_a_description() -> None:
 
 #: What each scenario module imports from sensectl (as its docstring says): config, and the
 #: scenario modules below it; the sections also the sensor registry (inside the validator of a
-#: sensor-model field, so a scenario that names none does not load the compiled core).
+#: sensor-model field, so a scenario that names none does not load the compiled core); the
+#: scenario model also the name rule (safepath, standard library only).
 SCENARIO_IMPORTS = {
     "sensectl.scenario_errors": set(),
     "sensectl.scenario_sections": {"sensectl.config", "sensectl.scenario_errors",
                                    "sensectl.core.sensors"},
     "sensectl.scenario_grid": {"sensectl.scenario_errors", "sensectl.scenario_sections"},
-    "sensectl.scenario": {"sensectl.config", "sensectl.scenario_errors",
+    "sensectl.scenario": {"sensectl.config", "sensectl.safepath", "sensectl.scenario_errors",
                           "sensectl.scenario_sections", "sensectl.scenario_grid"},
 }
 
