@@ -172,7 +172,7 @@ def state_figures(quick: bool) -> Figures:
     (``cre_cost_grad_ms_n3``) and by the general one (``cre_cost_grad_general_ms_n3``), and the
     ratios of n = 9 and n = 13 to the paper's kernel at n = 3."""
     from sensectl.core.kernels.riccati_n import cre_cost_grad_n
-    from sensectl.core.kernels.state import StateSpec
+    from sensectl.core.kernels.state import StateSpec, row_slots
 
     problem, ctrl, info, _ = table1_inputs()
     markers = np.array(STATE_MARKERS)
@@ -193,7 +193,8 @@ def state_figures(quick: bool) -> Figures:
         Y = np.zeros((n, n))
         Y[:3, :3] = info
         Y[3:, 3:] = np.eye(n - 3)  # a 1 m^2 prior on each landmark coordinate
-        state = tuple(StateSpec(np.array(landmarks, dtype=np.int64), np.arange(n)))
+        slots = row_slots(np.arange(markers.shape[0]), np.array(landmarks, dtype=np.int64))
+        state = tuple(StateSpec(slots, np.arange(n)))
         key = "cre_cost_grad_general_ms_n3" if n == 3 else f"cre_cost_grad_ms_n{n}"
         out[key] = 1e3 * per_call(
             functools.partial(cre_cost_grad_n, ctrl, spline, 0.0, Y, np.zeros((n, n)), spec,

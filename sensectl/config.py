@@ -56,15 +56,16 @@ class RobotConfig:
 class SensingConfig:
     """The markers, how each is measured, and the two noise intensities.
 
-    ``models`` names each marker's sensor model (``sensectl.core.sensors.NAMES``; the paper's
+    ``models`` names each marker's sensor (``sensectl.core.sensors.SENSOR_NAMES``; the paper's
     is the squared distance, eq. 20); ``measurement_noise`` is the diagonal of R (one
-    continuous-time intensity per marker, in its model's units: m^4 s for a squared range);
+    continuous-time intensity per marker, in its model's units: m^4 s for a squared range;
+    a tuple, one per row, for a compound sensor such as ``range_bearing``);
     ``actuation_noise`` the diagonal of V on (omega_R, omega_L) [rad^2/s].
     """
 
     markers: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, -1.0))
     models: tuple[str, ...] = ("squared_range", "squared_range")
-    measurement_noise: tuple[float, ...] = (0.9, 0.9)
+    measurement_noise: tuple[float | tuple[float, ...], ...] = (0.9, 0.9)
     keep_out: float = 0.5  # [m] pre-planner and law keep paths this far from range/bearing markers
     actuation_noise: tuple[float, float] = (0.9, 0.9)
 

@@ -106,11 +106,16 @@ def _length_error_is_spurious(error: Mapping[str, Any]) -> bool:
     return int(ctx.get("min_length", 0)) <= len(raw) <= int(ctx.get("max_length", len(raw)))
 
 
+#: The tags of the scenario's tagged unions (a marker's noise: a number or a list), which
+#: pydantic puts in an error's location and a reader does not need.
+UNION_TAGS = ("number", "list")
+
+
 def _error_problems(exc: ValidationError, prefix: Loc = ()) -> list[tuple[Loc, str]]:
     """Turn a pydantic ValidationError into short (location, message) pairs."""
     out: list[tuple[Loc, str]] = []
     for error in exc.errors(include_url=False):
-        loc: Loc = prefix + tuple(error["loc"])
+        loc: Loc = prefix + tuple(part for part in error["loc"] if part not in UNION_TAGS)
         kind = error["type"]
         ctx = error.get("ctx") or {}
         got = _show(error.get("input"))

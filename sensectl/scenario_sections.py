@@ -25,8 +25,10 @@ from pydantic import (
     BaseModel,
     BeforeValidator,
     ConfigDict,
+    Discriminator,
     Field,
     Strict,
+    Tag,
     field_validator,
     model_validator,
 )
@@ -41,15 +43,17 @@ from sensectl.config import (
     SimulationConfig,
     parse_record,
 )
+from sensectl.scenario_errors import UNION_TAGS as NOISE_TAGS
 from sensectl.scenario_errors import Loc, _num, _rules_error
 
 
 def _sensor_model(value: str) -> str:
-    """A sensor model's name: one of the registry's (:data:`sensectl.core.sensors.NAMES`)."""
-    from sensectl.core.sensors import NAMES  # the registry, loaded when a model is named
+    """A sensor's name: one of the registry's row models (:data:`sensectl.core.sensors.NAMES`)
+    or compound sensors (:data:`~sensectl.core.sensors.COMPOUND`)."""
+    from sensectl.core.sensors import SENSOR_NAMES  # the registry, loaded when a model is named
 
-    if value not in NAMES:
-        *head, last = (repr(n) for n in NAMES)
+    if value not in SENSOR_NAMES:
+        *head, last = (repr(n) for n in SENSOR_NAMES)
         raise PydanticCustomError("literal_error", "Input should be {expected}",
                                   {"expected": f"{', '.join(head)} or {last}" if head else last})
     return value
@@ -58,12 +62,15 @@ def _sensor_model(value: str) -> str:
 def _sensor_models_schema(schema: dict[str, Any]) -> None:
     """The schema of a sensor-model field: the registry's names as its ``enum``, and each
     model's noise units in its description (read when the schema is printed)."""
-    from sensectl.core.sensors import MODELS
+    from sensectl.core.sensors import COMPOUND, MODELS, NAMES, SENSOR_NAMES
 
     target = schema.get("items", schema) if schema.get("type") == "array" else schema
-    target["enum"] = [m.NAME for m in MODELS]
-    units = ", ".join(f"'{m.NAME}' (R in {m.NOISE_UNITS})" for m in MODELS)
-    schema["description"] = f"{schema.get('description', '')} Models: {units}.".strip()
+    target["enum"] = list(SENSOR_NAMES)
+    units = [f"'{m.NAME}' (R in {m.NOISE_UNITS})" for m in MODELS]
+    units += [f"'{name}' (a {rows[0]} row and a {rows[1]} row per marker; its noise a pair "
+              f"[{MODELS[NAMES.index(rows[0])].NOISE_UNITS}, "
+              f"{MODELS[NAMES.index(rows[1])].NOISE_UNITS}])" for name, rows in COMPOUND.items()]
+    schema["description"] = f"{schema.get('description', '')} Models: {', '.join(units)}.".strip()
 
 
 #: A sensor model's name, validated against the registry.
@@ -128,6 +135,23 @@ class RobotSection(BaseModel):
         description="Constant forward speed v of the timing law [m/s] (> 0); the paper uses 1.")
 
 
+def _noise_kind(value: Any) -> str:
+    """Which kind of noise entry ``value`` is: a list (one intensity per row of a compound
+    sensor) or a number (one row)."""
+    return NOISE_TAGS[1] if isinstance(value, list | tuple) else NOISE_TAGS[0]
+
+
+#: One marker's measurement-noise entry: a number, or one per row of a compound sensor (its
+#: shape checked against the marker's sensor by ``MarkersSection``). The union is decided by the
+#: input's type, so a bad number is one error, not one per branch; the tags are dropped from
+#: error locations (:data:`sensectl.scenario_errors.UNION_TAGS`).
+NoiseEntry = Annotated[
+    Annotated[PositiveReal, Tag(NOISE_TAGS[0])]
+    | Annotated[tuple[PositiveReal, ...], Field(min_length=2), Tag(NOISE_TAGS[1])],
+    Discriminator(_noise_kind),
+]
+
+
 class MarkersSection(BaseModel):
     """``[markers]``: fixed markers and how each is measured.
 
@@ -156,10 +180,12 @@ class MarkersSection(BaseModel):
         description="Per-marker sensor models, one per position (mixed suites); empty: every "
                     "marker has `model`.",
         json_schema_extra=_sensor_models_schema)
-    noise: Annotated[tuple[PositiveReal, ...], Field(min_length=1)] = Field(
+    noise: Annotated[tuple[NoiseEntry, ...], Field(min_length=1)] = Field(
         default=_DEFAULTS.sensing.measurement_noise,
         description="Diagonal of R before scaling, one intensity per marker (> 0), in its "
-                    "model's units (m^4 s for a squared range). Table I: R = 0.9 I.")
+                    "model's units (m^4 s for a squared range); for a range-bearing marker a "
+                    "pair [range, bearing] (m^2 s, rad^2 s), the diagonal of its 2 x 2 block "
+                    "(the two rows' noises are independent). Table I: R = 0.9 I.")
     scale: PositiveReal = Field(
         default=1.0,
         description="Factor multiplying every entry of noise (> 0, dimensionless): "
@@ -190,6 +216,8 @@ class MarkersSection(BaseModel):
         if self.models and len(self.models) != len(self.positions):
             problems.append((("models",), f"expected {len(self.positions)} values (one per "
                                           f"marker) or none, got {len(self.models)}"))
+        elif len(self.noise) == len(self.positions):
+            problems += _noise_shape_problems(self.resolved_models(), self.noise)
         for i, j in itertools.combinations(range(len(self.positions)), 2):
             (xi, yi), (xj, yj) = self.positions[i], self.positions[j]
             if math.hypot(xi - xj, yi - yj) < MARKER_MIN_DISTANCE:
@@ -198,6 +226,27 @@ class MarkersSection(BaseModel):
         if problems:
             raise _rules_error(problems)
         return self
+
+
+def _noise_shape_problems(sensors: tuple[str, ...],
+                          noise: tuple[float | tuple[float, ...], ...]) -> list[tuple[Loc, str]]:
+    """One problem per marker whose noise entry does not fit its sensor: a number for a
+    one-row model, one intensity per row (a list) for a compound sensor."""
+    from sensectl.core.sensors import row_models
+
+    problems: list[tuple[Loc, str]] = []
+    for j, (sensor, entry) in enumerate(zip(sensors, noise, strict=True)):
+        rows = row_models(sensor)
+        if len(rows) == 1 and isinstance(entry, tuple):
+            problems.append((("noise", j), f"a '{sensor}' marker takes one intensity, got a "
+                                           f"list of {len(entry)}"))
+        elif len(rows) > 1 and not isinstance(entry, tuple):
+            problems.append((("noise", j), f"a '{sensor}' marker takes {len(rows)} intensities, "
+                                           f"one per row ({', '.join(rows)}), got one number"))
+        elif len(rows) > 1 and isinstance(entry, tuple) and len(entry) != len(rows):
+            problems.append((("noise", j), f"a '{sensor}' marker takes {len(rows)} intensities, "
+                                           f"one per row ({', '.join(rows)}), got {len(entry)}"))
+    return problems
 
 
 class ActuationSection(BaseModel):

@@ -267,8 +267,10 @@ def _singularity(problem: PlanningProblem, state: LoopState) -> str:
                         points[:, None, 1] - markers[None, singular, 1])
         i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
         if gaps[i, j] < max(problem.keep_out, problem.law.delta_min):
-            marker = int(np.flatnonzero(singular)[j])
-            return (f"the plan passes {gaps[i, j]:.3f} m from marker {marker + 1}, whose "
+            row = int(np.flatnonzero(singular)[j])
+            # the rows of one marker are consecutive and no two markers coincide
+            owner = np.cumsum(np.r_[True, np.any(np.diff(markers, axis=0) != 0.0, axis=1)])
+            return (f"the plan passes {gaps[i, j]:.3f} m from marker {owner[row]}, whose "
                     f"measurement is singular there, near s = {s[i]:.3f}")
     speed = np.hypot(*bspline.evaluate(state.ctrl, problem.knots, problem.degree, s, 1).T)
     slowest = int(np.argmin(speed))
@@ -336,7 +338,7 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
         summary=summary,
         timeseries=timeseries,
         plan=log.plan(),
-        markers=problem.markers.copy(),
+        markers=np.asarray(config.sensing.markers, dtype=np.float64).reshape(-1, 2),
         knots=problem.knots.copy(),
         degree=problem.degree,
         initial_ctrl=initial_ctrl,

@@ -1,9 +1,10 @@
 """The EKF over the augmented state q = (x, y, theta, l_1 .. l_k): the pose and the positions of
 the k markers that are estimated (landmarks), as pure functions of a belief (reference, numpy).
 
-State order: the pose's three entries, then each landmark's (x, y) in the order of
-``landmarks`` (marker indices), n = 3 + 2k. Landmarks are static: the prediction moves the pose
-as :func:`sensectl.core.ekf.predict` does and leaves them, with
+State order: the pose's three entries, then each landmark's (x, y), slot j at 3 + 2j,
+n = 3 + 2k; ``slots`` (m,) gives each measurement row its marker's slot (-1: a known marker;
+the rows of one marker, a range-bearing sensor's two, share it). Landmarks are static: the
+prediction moves the pose as :func:`sensectl.core.ekf.predict` does and leaves them, with
 
     F = blockdiag(F_pose (3, 3), I_2k),   Q = blockdiag(B V B^T dt, 0_2k)
 
@@ -12,7 +13,7 @@ p - l (every model of :mod:`sensectl.core.sensors`), so its row of H over its la
 is minus its position columns; h and H are evaluated at the landmarks' current estimates
 (:func:`state_markers`). Along a fixed path the filter's information converges, as dt -> 0, to
 eq. (7) over the whole state (``information.cre_information_ivp`` with
-``PathModel.landmarks``; tested, with its NEES over many seeds in the chi^2(n) band).
+``PathModel.slots``; tested, with its NEES over many seeds in the chi^2(n) band).
 """
 
 from __future__ import annotations
@@ -29,31 +30,33 @@ from sensectl.core.ekf import Belief
 from sensectl.core.types import FloatArray
 
 
-def state_size(landmarks: Sequence[int]) -> int:
-    """n = 3 + 2 k."""
-    return 3 + 2 * len(landmarks)
+def state_size(slots: Sequence[int]) -> int:
+    """n = 3 + 2 k for the k landmark slots of the rows."""
+    return 3 + 2 * (max(slots, default=-1) + 1)
 
 
-def state_markers(mean: FloatArray, markers: FloatArray, landmarks: Sequence[int]) -> FloatArray:
-    """The markers (m, 2) as the state has them: the estimated ones at their estimates
-    (mean[3 + 2j : 5 + 2j] for landmark j), the others at their known positions."""
+def state_markers(mean: FloatArray, markers: FloatArray, slots: Sequence[int]) -> FloatArray:
+    """The rows' markers (m, 2) as the state has them: a landmark's at its estimate
+    (mean[3 + 2j : 5 + 2j] for slot j), the others at their known positions."""
     placed = np.array(markers, dtype=np.float64, copy=True)
-    for slot, marker in enumerate(landmarks):
-        placed[marker] = mean[3 + 2 * slot : 5 + 2 * slot]
+    for row, slot in enumerate(slots):
+        if slot >= 0:
+            placed[row] = mean[3 + 2 * slot : 5 + 2 * slot]
     return placed
 
 
-def jacobian_H(mean: FloatArray, markers: FloatArray, landmarks: Sequence[int],
+def jacobian_H(mean: FloatArray, markers: FloatArray, slots: Sequence[int],
                models: Sequence[int] | None = None) -> FloatArray:
     """H = dh/dq over the augmented state (m, n): the pose columns of
     :func:`sensectl.core.markers.jacobian_H` at the landmarks' estimates, and minus the position
-    columns in each landmark's two."""
-    placed = state_markers(mean, markers, landmarks)
+    columns in the columns of the row's landmark."""
+    placed = state_markers(mean, markers, slots)
     H3 = mk.jacobian_H(mean[:3], placed, models)
-    H = np.zeros((markers.shape[0], state_size(landmarks)))
+    H = np.zeros((markers.shape[0], max(state_size(slots), mean.shape[0])))
     H[:, :3] = H3
-    for slot, marker in enumerate(landmarks):
-        H[marker, 3 + 2 * slot : 5 + 2 * slot] = -H3[marker, :2]
+    for row, slot in enumerate(slots):
+        if slot >= 0:
+            H[row, 3 + 2 * slot : 5 + 2 * slot] = -H3[row, :2]
     return H
 
 
@@ -73,13 +76,13 @@ def predict(belief: Belief, u: FloatArray, dt: float, T: FloatArray, V: FloatArr
 
 
 def update(belief: Belief, z: FloatArray, markers: FloatArray, R: FloatArray,
-           landmarks: Sequence[int], models: Sequence[int] | None = None,
+           slots: Sequence[int], models: Sequence[int] | None = None,
            ) -> tuple[Belief, FloatArray, FloatArray]:
     """Measurement update with z (m,) of covariance R (m, m), h and H at the landmarks'
     estimates (angle innovations and the heading wrapped). Returns the belief, H (m, n) and the
     gain K (n, m)."""
-    placed = state_markers(belief.mean, markers, landmarks)
-    H = jacobian_H(belief.mean, markers, landmarks, models)
+    placed = state_markers(belief.mean, markers, slots)
+    H = jacobian_H(belief.mean, markers, slots, models)
     new, K = ekf.correct(belief, mk.innovation(z, belief.mean[:3], placed, models), H, R)
     mean = new.mean.copy()
     mean[2] = float(wrap(mean[2]))

@@ -16,11 +16,12 @@ derivatives with respect to every control-point coordinate are propagated throug
 scheme (forward sensitivities, eq. 19): the result is the exact derivative of the discrete
 solution. Parameters are ordered p = (x_1 .. x_N, y_1 .. y_N).
 
-The augmented state. With ``PathModel.landmarks`` the state is q = (x, y, theta, l_1 .. l_k),
+The augmented state. With ``PathModel.slots`` the state is q = (x, y, theta, l_1 .. l_k),
 n = 3 + 2k, the l_j the positions of markers whose positions are estimated (static: their rows
-of A_s and Q_s are zero). A marker's measurement depends on the pose and on p - l, so its row
-over the landmark's columns is minus its position columns (every model of
-:mod:`sensectl.core.sensors`): H_n = [H_pose, 0 .. -H_p .. 0]. Every matrix below is then
+of A_s and Q_s are zero). A measurement row depends on the pose and on p - l of its marker, so
+its row over the landmark's columns is minus its position columns (every model of
+:mod:`sensectl.core.sensors`): H_n = [H_pose, 0 .. -H_p .. 0]; the rows of one marker (a
+range-bearing sensor's two) share its landmark's columns. Every matrix below is then
 n x n (A_s and Q_s embedded in the pose block), and :func:`marginal` gives the information of a
 block b of the state, the inverse of the block P_bb of P = Y^{-1} (the Schur complement of Y).
 With no landmark, n = 3 and everything is the paper's.
@@ -51,8 +52,9 @@ class PathModel:
     speed : constant forward speed v.
     models : (m,) each marker's sensor model (codes of ``sensectl.core.sensors.NAMES``);
         None: every marker a squared range (the paper's).
-    landmarks : the markers whose positions are in the state, in the state's order (marker
-        indices; ``markers`` holds their current estimates); () the paper's n = 3.
+    slots : (m,) each row's landmark slot j (its marker's position is the state's entries
+        3 + 2j, 4 + 2j, and ``markers`` holds its current estimate), -1 for a known marker;
+        () none: the paper's n = 3. Rows of one marker share its slot.
     """
 
     markers: FloatArray
@@ -60,7 +62,7 @@ class PathModel:
     W: FloatArray
     speed: float
     models: tuple[int, ...] | None = None
-    landmarks: tuple[int, ...] = ()
+    slots: tuple[int, ...] = ()
 
     @property
     def codes(self) -> tuple[int, ...]:
@@ -69,7 +71,7 @@ class PathModel:
     @property
     def n(self) -> int:
         """The state's dimension, 3 + 2 (number of estimated landmarks)."""
-        return 3 + 2 * len(self.landmarks)
+        return 3 + 2 * (max(self.slots, default=-1) + 1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -122,8 +124,9 @@ def _pose(g: FloatArray, gd: FloatArray) -> FloatArray:
 def state_rows(q: FloatArray, model: PathModel) -> tuple[FloatArray, FloatArray, FloatArray]:
     """h (m,), H (m, n) over the whole state and dH/dq (m, n, 3) along the pose q (3,).
 
-    The pose columns are the models' rows (``sensors.reference_rows``); an estimated landmark's
-    columns are minus its position columns (h depends on p - l), so are their derivatives.
+    The pose columns are the models' rows (``sensors.reference_rows``); a row of an estimated
+    landmark has minus its position columns in the landmark's (h depends on p - l), so have
+    their derivatives.
     """
     h, H3, dH3 = sensors.reference_rows(q, model.markers, model.codes)
     m = model.markers.shape[0]
@@ -131,10 +134,12 @@ def state_rows(q: FloatArray, model: PathModel) -> tuple[FloatArray, FloatArray,
     dH = np.zeros((m, model.n, 3))
     H[:, :3] = H3
     dH[:, :3, :] = dH3
-    for slot, marker in enumerate(model.landmarks):
+    for row, slot in enumerate(model.slots):
+        if slot < 0:
+            continue
         col = 3 + 2 * slot
-        H[marker, col : col + 2] = -H3[marker, :2]
-        dH[marker, col : col + 2, :] = -dH3[marker, :2, :]
+        H[row, col : col + 2] = -H3[row, :2]
+        dH[row, col : col + 2, :] = -dH3[row, :2, :]
     return h, H, dH
 
 

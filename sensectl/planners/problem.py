@@ -100,6 +100,9 @@ class PlanningProblem:
     def from_config(config: RunConfig) -> PlanningProblem:
         """The problem of a run configuration: R = diag, V = diag, M = diag, T from r and b.
 
+        Its ``markers`` are the measurement rows' (:func:`sensectl.core.sensors.expand`): a
+        range-bearing marker is two rows at its position, its noise pair R's two entries.
+
         The noise matrices are the continuous-time intensities: with ``[simulation] noise =
         "per_step"`` the given R and V are one sample's covariances at step dt, so the
         intensities are R dt and V dt. M follows ``[path] energy_units``.
@@ -108,11 +111,14 @@ class PlanningProblem:
         per_step = config.simulation.dt if config.simulation.noise == "per_step" else 1.0
         r = config.robot.wheel_radius
         weights = {"weights": path.energy_weight, "rim": (r * r, r * r), "wheel": (1.0, 1.0)}
+        row_codes, owner = sensors.expand(config.sensing.models)  # a row per measurement
+        noise = np.concatenate([np.atleast_1d(np.asarray(v, dtype=float))
+                                for v in config.sensing.measurement_noise])
         data = ProblemData(
-            markers=np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2),
-            models=sensors.codes(config.sensing.models),
+            markers=np.asarray(config.sensing.markers, dtype=float).reshape(-1, 2)[owner],
+            models=row_codes,
             keep_out=float(config.sensing.keep_out),
-            R=per_step * np.diag(np.asarray(config.sensing.measurement_noise, dtype=float)),
+            R=per_step * np.diag(noise),
             V=per_step * np.diag(np.asarray(config.sensing.actuation_noise, dtype=float)),
             T=unicycle.wheel_matrix(config.robot.wheel_radius, config.robot.wheel_base),
             M=np.diag(np.asarray(weights[path.energy_units], dtype=float)),

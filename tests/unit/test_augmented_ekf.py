@@ -32,7 +32,8 @@ PROBLEM = PlanningProblem.from_config(RunConfig())
 #: Table I's two markers (known anchors) and two more whose positions are estimated.
 MARKERS = np.vstack([PROBLEM.markers, [[-6.0, 2.0], [-3.0, -3.5]]])
 LANDMARKS = (2, 3)
-N = aug.state_size(LANDMARKS)
+SLOTS = (-1, -1, 0, 1)  # each marker's (its one row's) landmark slot
+N = aug.state_size(SLOTS)
 R = 0.9 * np.eye(MARKERS.shape[0])
 KNOTS = bspline.clamped_uniform_knots(6, 3)
 CTRL = np.array([[-10.0, 0.0], [-8.0, 0.5], [-6.0, -1.0], [-4.0, -2.5], [-3.0, -4.0],
@@ -60,7 +61,7 @@ def test_without_landmarks_it_is_the_pose_ekf() -> None:
     for x, y in ((a.mean, b.mean), (a.cov, b.cov), (F, F3), (Q, Q3)):
         np.testing.assert_allclose(x, y, atol=ATOL_ALGEBRA)
     z = mk.measure(a.mean, PROBLEM.markers) + rng.normal(0.0, 0.1, 2)
-    a2, H, K = aug.update(a, z, PROBLEM.markers, PROBLEM.R, ())
+    a2, H, K = aug.update(a, z, PROBLEM.markers, PROBLEM.R, (-1, -1))
     b2, H3, K3 = ekf.update(b, z, PROBLEM.markers, PROBLEM.R)
     for x, y in ((a2.mean, b2.mean), (a2.cov, b2.cov), (H, H3), (K, K3)):
         np.testing.assert_allclose(x, y, atol=ATOL_ALGEBRA)
@@ -68,16 +69,16 @@ def test_without_landmarks_it_is_the_pose_ekf() -> None:
 
 def test_a_landmarks_columns_are_minus_its_position_columns() -> None:
     mean = np.array([-3.0, 0.5, 0.3, -6.2, 2.1, -2.9, -3.4])
-    H = aug.jacobian_H(mean, MARKERS, LANDMARKS)
-    placed = aug.state_markers(mean, MARKERS, LANDMARKS)
+    H = aug.jacobian_H(mean, MARKERS, SLOTS)
+    placed = aug.state_markers(mean, MARKERS, SLOTS)
     np.testing.assert_allclose(placed[2], mean[3:5])
     np.testing.assert_allclose(H[:, :3], mk.jacobian_H(mean[:3], placed), atol=ATOL_ALGEBRA)
     step = 1e-6
     for col in range(3, N):  # dh/dl by central differences of h in the landmark's estimate
         e = np.zeros(N)
         e[col] = step
-        hi = mk.measure(mean[:3], aug.state_markers(mean + e, MARKERS, LANDMARKS))
-        lo = mk.measure(mean[:3], aug.state_markers(mean - e, MARKERS, LANDMARKS))
+        hi = mk.measure(mean[:3], aug.state_markers(mean + e, MARKERS, SLOTS))
+        lo = mk.measure(mean[:3], aug.state_markers(mean - e, MARKERS, SLOTS))
         np.testing.assert_allclose(H[:, col], (hi - lo) / (2 * step), rtol=1e-7, atol=1e-7)
 
 
@@ -103,11 +104,11 @@ def _information_along_path(dt: float) -> tuple[Array, Array]:
         g = point(s)
         belief = Belief(np.concatenate([unicycle.flat_state(g[0], g[1]), truth_l]), belief.cov)
         z = mk.measure(belief.mean[:3], MARKERS)
-        belief, _, _ = aug.update(belief, z, MARKERS, R / h, LANDMARKS)
+        belief, _, _ = aug.update(belief, z, MARKERS, R / h, SLOTS)
         if s >= 1.0:
             break
     model = information.PathModel(markers=MARKERS, R_inv=np.linalg.inv(R), W=T @ V @ T.T,
-                                  speed=1.0, landmarks=LANDMARKS)
+                                  speed=1.0, slots=SLOTS)
     ref = information.cre_information_ivp(CTRL, KNOTS, 3, 0.0, np.linalg.inv(prior_cov()), model)
     return np.linalg.inv(belief.cov), ref
 
@@ -132,9 +133,9 @@ def _final_nees(seed: int, known_landmarks: bool) -> float:
     g = point(0.0)
     start = np.concatenate([unicycle.flat_state(g[0], g[1]), MARKERS[list(LANDMARKS)].ravel()])
     truth = start + rng.multivariate_normal(np.zeros(N), prior_cov())
-    true_markers = aug.state_markers(truth, MARKERS, LANDMARKS)
-    landmarks: tuple[int, ...] = () if known_landmarks else LANDMARKS
-    n = aug.state_size(landmarks)
+    true_markers = aug.state_markers(truth, MARKERS, SLOTS)
+    slots = (-1,) * len(SLOTS) if known_landmarks else SLOTS
+    n = aug.state_size(slots)
     belief = Belief(start[:n].copy(), prior_cov()[:n, :n].copy())
     pose = truth[:3].copy()
     t = 0.0
@@ -148,7 +149,7 @@ def _final_nees(seed: int, known_landmarks: bool) -> float:
         belief, _, _ = aug.predict(belief, u, NEES_DT, T, V)
         z = mk.measure(pose, true_markers) + rng.multivariate_normal(np.zeros(R.shape[0]),
                                                                      R / NEES_DT)
-        belief, _, _ = aug.update(belief, z, MARKERS, R / NEES_DT, landmarks)
+        belief, _, _ = aug.update(belief, z, MARKERS, R / NEES_DT, slots)
         t += NEES_DT
     return aug.nees(belief, np.concatenate([pose, truth[3:]])[:n])
 

@@ -3,7 +3,7 @@ references (1e-10), against central differences, and at n = 3 against the paper'
 
 Every sensor model x planner measure (CRE, CG = CRE with W = 0, OG) x criterion block (the whole
 state, the robot's pose, the landmarks). The references are ``information.cre_information``,
-``observability_gramian`` and ``marginal_gradient`` with ``PathModel.landmarks``; the
+``observability_gramian`` and ``marginal_gradient`` with ``PathModel.slots``; the
 landmark columns of a row (minus its position columns) are checked against each model's h.
 """
 
@@ -18,7 +18,7 @@ from sensectl.config import RunConfig
 from sensectl.core import bspline, information, kernels, sensors
 from sensectl.core.kernels.gramian_n import og_cost_grad_n
 from sensectl.core.kernels.riccati_n import cre_cost_grad_n
-from sensectl.core.kernels.state import StateSpec, state_size
+from sensectl.core.kernels.state import StateSpec, row_slots, state_size
 from sensectl.planners import PlanningProblem, ProblemData, from_params, to_params
 
 RTOL_REF = 1e-10  # kernel vs reference: the same discrete scheme, they differ by rounding only
@@ -33,7 +33,8 @@ MU = -10.0
 S_T = 0.37
 MARKERS = np.array([[0.0, 1.0], [0.0, -1.0], [-4.0, 2.5], [-7.0, -2.0]])
 LANDMARKS = np.array([1, 3], dtype=np.int64)  # markers 1 and 3 estimated: n = 7
-N = state_size(LANDMARKS)
+SLOTS = row_slots(np.arange(4), LANDMARKS)  # one row per marker: (-1, 0, -1, 1)
+N = state_size(SLOTS)
 BLOCKS = {"full": tuple(range(N)), "robot": (0, 1, 2), "landmarks": tuple(range(3, N))}
 MODELS = [*sensors.NAMES, "mixed"]
 MEASURES = ("cre", "cg", "og")
@@ -83,9 +84,9 @@ def spec(problem: PlanningProblem, measure: str) -> tuple[Any, ...]:
 
 
 def kernel(problem: PlanningProblem, measure: str, ctrl: Array, block: tuple[int, ...],
-           landmarks: Array = LANDMARKS) -> tuple[float, Array, Array]:
-    n = state_size(landmarks)
-    state = tuple(StateSpec(landmarks, np.array(block, dtype=np.int64)))
+           slots: Array = SLOTS) -> tuple[float, Array, Array]:
+    n = state_size(slots)
+    state = tuple(StateSpec(slots, np.array(block, dtype=np.int64)))
     Y0 = prior(n)
     if measure == "og":
         return og_cost_grad_n(ctrl, tuple(problem.spline), S_T, Y0, spec(problem, measure), state)
@@ -97,7 +98,7 @@ def model_of(problem: PlanningProblem, measure: str) -> information.PathModel:
     W = np.zeros((2, 2)) if measure == "cg" else problem.W
     return information.PathModel(problem.markers, problem.R_inv, W, problem.speed,
                                  tuple(int(c) for c in problem.information.models),
-                                 tuple(int(i) for i in LANDMARKS))
+                                 tuple(int(i) for i in SLOTS))
 
 
 def reference_matrix(problem: PlanningProblem, measure: str, ctrl: Array) -> tuple[Array, Array]:
@@ -150,6 +151,59 @@ def test_with_a_diagonal_r_the_general_kernels_match_the_reference(measure: str)
         assert_rel(matrix, M, RTOL_REF)
 
 
+RB_MARKERS = MARKERS[:3]
+RB_ESTIMATED = np.array([2, 0], dtype=np.int64)  # markers 2 and 0 (slots 0, 1): n = 7
+
+
+def range_bearing_problem(sensor: str) -> tuple[PlanningProblem, Array]:
+    """Three markers of the compound ``sensor`` (six rows), markers 2 and 0 estimated."""
+    base = PlanningProblem.from_config(RunConfig())
+    row_codes, owner = sensors.expand([sensor] * RB_MARKERS.shape[0])
+    data = ProblemData(markers=RB_MARKERS[owner], models=row_codes,
+                       R=np.diag(np.tile([0.05, 0.01], RB_MARKERS.shape[0])),
+                       V=np.array([[0.9, 0.3], [0.3, 0.5]]), T=base.T, M=base.M, speed=0.8,
+                       energy_budget=base.energy_budget)
+    problem = PlanningProblem.assemble(data, n_ctrl=7, degree=4, cfg=base.cfg)
+    return problem, row_slots(owner, RB_ESTIMATED)
+
+
+@pytest.mark.parametrize("measure", MEASURES)
+@pytest.mark.parametrize("sensor", list(sensors.COMPOUND))
+def test_range_bearing_landmarks_share_their_columns(sensor: str, measure: str) -> None:
+    """Two rows of one marker read the same landmark columns: kernels against the reference
+    for every block, and against central differences for the landmarks' block."""
+    problem, slots = range_bearing_problem(sensor)
+    assert slots.tolist() == [1, 1, -1, -1, 0, 0]
+    ctrl = path(problem)
+    model = information.PathModel(problem.markers, problem.R_inv,
+                                  np.zeros((2, 2)) if measure == "cg" else problem.W,
+                                  problem.speed, tuple(int(c) for c in problem.information.models),
+                                  tuple(int(i) for i in slots))
+    if measure == "og":
+        G, dM = information.observability_gramian(ctrl, problem.knots, problem.degree, S_T,
+                                                  model, N_STEPS)
+        M = G + prior(N)
+    else:
+        M, dM = information.cre_information(ctrl, problem.knots, problem.degree, S_T, prior(N),
+                                            model, N_STEPS)
+    for name, block in BLOCKS.items():
+        value, grad, matrix = kernel(problem, measure, ctrl, block, slots)
+        ref_value, ref_grad = information.schatten_gradient(
+            *information.marginal_gradient(M, dM, block), MU)
+        assert value == pytest.approx(ref_value, rel=RTOL_REF), name
+        assert_rel(grad, ref_grad, RTOL_REF)
+        assert_rel(matrix, M, RTOL_REF)
+    step = FD_STEP_OG if measure == "og" else FD_STEP
+    _, grad, _ = kernel(problem, measure, ctrl, BLOCKS["landmarks"], slots)
+    p = to_params(ctrl)
+    for i in (0, p.size // 2 + 3):  # one x and one y coordinate
+        e = np.zeros_like(p)
+        e[i] = step
+        hi, lo = (kernel(problem, measure, np.ascontiguousarray(from_params(p + d)),
+                         BLOCKS["landmarks"], slots)[0] for d in (e, -e))
+        assert grad[i] == pytest.approx((hi - lo) / (2.0 * step), rel=RTOL_FD, abs=1e-9)
+
+
 @pytest.mark.parametrize("measure", MEASURES)
 @pytest.mark.parametrize("block", list(BLOCKS))
 def test_general_gradients_match_central_differences(measure: str, block: str) -> None:
@@ -172,7 +226,7 @@ def test_general_gradients_match_central_differences(measure: str, block: str) -
 def test_at_n_3_the_general_kernels_are_the_papers(model: str) -> None:
     problem = make_problem(model)
     ctrl = path(problem)
-    none = np.zeros(0, dtype=np.int64)
+    none = np.full(4, -1, dtype=np.int64)
     Y0 = prior(3)
     for measure in MEASURES:
         general = kernel(problem, measure, ctrl, (0, 1, 2), none)
@@ -202,7 +256,7 @@ def test_a_landmarks_columns_are_the_derivative_of_h_by_its_position(model: str)
     q = np.array([-3.0, 0.4, 0.7])
     path_model = information.PathModel(MARKERS, np.eye(4), np.eye(2), 1.0,
                                        tuple(int(c) for c in codes(model)),
-                                       tuple(int(i) for i in LANDMARKS))
+                                       tuple(int(i) for i in SLOTS))
     _, H, dH = information.state_rows(q, path_model)
     for slot, marker in enumerate(LANDMARKS):
         for axis in range(2):

@@ -178,25 +178,28 @@ def test_the_planner_registry_is_what_scenarios_accept() -> None:
 
 
 def test_the_sensor_models_are_what_scenarios_accept() -> None:
-    """The registry is the one list: the schema offers its names (with their units), a
-    scenario may name each of them, and any other name is refused naming them all."""
+    """The registry is the one list: the schema offers its names (the row models and the
+    compound sensors, with their units), a scenario may name each of them (a compound one with
+    a noise pair per marker), and any other name is refused naming them all."""
     import pydantic
 
-    from sensectl.core.sensors import MODELS, NAMES
+    from sensectl.core.sensors import COMPOUND, MODELS, SENSOR_NAMES
     from sensectl.scenario_sections import MarkersSection
 
     schema = MarkersSection.model_json_schema()["properties"]
-    assert schema["model"]["enum"] == list(NAMES)
-    assert schema["models"]["items"]["enum"] == list(NAMES)
+    assert schema["model"]["enum"] == list(SENSOR_NAMES)
+    assert schema["models"]["items"]["enum"] == list(SENSOR_NAMES)
     assert all(f"'{m.NAME}' (R in {m.NOISE_UNITS})" in schema["model"]["description"]
                for m in MODELS)
-    for name in NAMES:
-        assert MarkersSection(model=name).model == name
+    assert all(f"'{name}' (a " in schema["model"]["description"] for name in COMPOUND)
+    for name in SENSOR_NAMES:
+        noise = [[0.1, 0.01]] * 2 if name in COMPOUND else [0.9, 0.9]
+        assert MarkersSection(model=name, noise=noise).model == name
     try:
         MarkersSection(model="sonar")
     except pydantic.ValidationError as exc:
         (error,) = exc.errors()
         assert error["type"] == "literal_error"
-        assert all(repr(name) in error["msg"] for name in NAMES)
+        assert all(repr(name) in error["msg"] for name in SENSOR_NAMES)
     else:
         raise AssertionError("an unknown sensor model was accepted")

@@ -8,7 +8,7 @@ landmarks are static, so their rows of A_s are zero and only S[0, 2] = a, S[1, 2
 the RK4-weighted sum of the nodes' c I. In the backward sweep <Lambda, c S^T I S> =
 <Omega, c I> with Omega = S Lambda S^T (whose landmark block is Lambda's) and d/d(a, b) =
 2 (c I e_k) . (S Lambda e_3). Storage as in :mod:`.state`. Reference:
-``information.observability_gramian`` with ``PathModel.landmarks``,
+``information.observability_gramian`` with ``PathModel.slots``,
 ``information.marginal_gradient``, ``information.schatten_gradient``.
 """
 
@@ -101,12 +101,12 @@ def og_cost_grad_n(
     h6 = h / 6.0
     h3 = h / 3.0
     n_nodes = 2 * n_steps + 1
-    pairs = landmark_pairs(state.landmarks, info.R_inv)
+    pairs = landmark_pairs(state.slots, info.R_inv)
     size = n_nodes * n * 3  # the two large tables in one block (see :mod:`.state`)
     work = np.empty(2 * size)
     CP = work[:size].reshape((n_nodes, n, 3))
     OP = work[size:].reshape((n_nodes, n, 3))
-    span, B, par, dpar, CL = state_nodes(ctrl, spline, s_t, n_steps, info, state.landmarks,
+    span, B, par, dpar, CL = state_nodes(ctrl, spline, s_t, n_steps, info, state.slots,
                                          pairs, CP)
 
     ab = np.empty((n_steps, 2))
@@ -164,5 +164,5 @@ def og_cost_grad_n(
         abar += ga1 + ga2 + ga3 + ga4
         bbar += gb1 + gb2 + gb3 + gb4
     state_cotangents(OP, weight, LL, pairs, ctrl, span, B, par, dpar, CP, CL, info,
-                     state.landmarks, bar)
+                     state.slots, bar)
     return value, project(span, B, bar, n_ctrl), M

@@ -4,7 +4,7 @@ adjoint, compiled; the criterion on a block's marginal information.
 The scheme is :mod:`.riccati`'s (one forward RK4 sweep storing the stage states, one backward
 sweep carrying Lambda = dJ/dY through the stages, node cotangents projected on the control
 points) over n x n matrices. Reference: ``information.cre_information`` with
-``PathModel.landmarks``, ``information.marginal_gradient`` and ``information.schatten_gradient``;
+``PathModel.slots``, ``information.marginal_gradient`` and ``information.schatten_gradient``;
 the tests compare (and, at n = 3, with :mod:`.riccati`).
 
 Structure used (storage of :mod:`.state`: pose columns (n, 3) and landmark block (2k, 2k)).
@@ -166,9 +166,9 @@ def cre_cost_grad_n(
     """CRE cost J = ||S||_mu of the marginal information S of ``state.block`` in
     M = Y(1) + Y_add (eqs. 7, 9, 11 over the augmented state) and its exact gradient (eq. 19).
 
-    As :func:`.riccati.cre_cost_grad` with Y_start, Y_add (n, n) symmetric, n = 3 + 2
-    len(state.landmarks); CG's prediction is this kernel with W = 0. Returns the value, the
-    gradient (2N,) with respect to p = (x_1 .. x_N, y_1 .. y_N) and M (n, n).
+    As :func:`.riccati.cre_cost_grad` with Y_start, Y_add (n, n) symmetric, n = 3 + 2k for
+    the k landmark slots of ``state.slots``; CG's prediction is this kernel with W = 0. Returns
+    the value, the gradient (2N,) with respect to p = (x_1 .. x_N, y_1 .. y_N) and M (n, n).
     """
     spline = SplineSpec(*spline)
     info = InformationSpec(*info)
@@ -181,14 +181,14 @@ def cre_cost_grad_n(
     h6 = h / 6.0
     h3 = h / 3.0
     n_nodes = 2 * n_steps + 1
-    pairs = landmark_pairs(state.landmarks, info.R_inv)
+    pairs = landmark_pairs(state.slots, info.R_inv)
     # the large tables in one block (see :mod:`.state`); the stage states' Z are recomputed
     size = n_nodes * n * 3
     work = np.empty(4 * n_steps * n * 3 + 2 * size)
     CP = work[:size].reshape((n_nodes, n, 3))
     LP = work[size:2 * size].reshape((n_nodes, n, 3))
     Us = work[2 * size:].reshape((n_steps, 4, n, 3))
-    span, B, par, dpar, CL = state_nodes(ctrl, spline, s_t, n_steps, info, state.landmarks,
+    span, B, par, dpar, CL = state_nodes(ctrl, spline, s_t, n_steps, info, state.slots,
                                          pairs, CP)
 
     # forward sweep over the pose columns; the landmark block gathers the rank-two updates
@@ -273,5 +273,5 @@ def cre_cost_grad_n(
             for j in range(3):
                 L[a, j] += tot[a, j]
     state_cotangents(LP, weight, LL, pairs, ctrl, span, B, par, dpar, CP, CL, info,
-                     state.landmarks, bar)
+                     state.slots, bar)
     return value, project(span, B, bar, n_ctrl), M

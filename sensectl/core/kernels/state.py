@@ -2,7 +2,9 @@
 the per-node measurement information over the whole state, compiled.
 
 A marker whose position is estimated is a *landmark* of the state: its two coordinates follow
-the pose's three, in the order of ``StateSpec.landmarks`` (n = 3 + 2k). Landmarks are static
+the pose's three, slot j at 3 + 2j (n = 3 + 2k; ``StateSpec.slots`` gives each measurement
+row its marker's slot, the rows of one marker, a range-bearing sensor's two, sharing it; -1 a
+known marker). Landmarks are static
 (their rows of A_s and of Q_s are zero) and a marker's measurement depends on the pose and on
 p - l, so its row over the landmark's columns is minus its position columns (every model of
 :mod:`sensectl.core.sensors`); so are their derivatives along the pose. Reference:
@@ -11,7 +13,7 @@ p - l, so its row over the landmark's columns is minus its position columns (eve
 Storage. A symmetric n x n matrix of the kernels is kept as its pose columns (n, 3) (rows 3..
 hold the landmark-pose block, rows 0..2 the pose block) and its landmark block (2k, 2k). The
 measurement information c I (I = H^T R^-1 H) is zero in the landmark block except where R^-1
-couples two landmarks' markers (the 2 x 2 diagonal blocks when R is diagonal): ``pairs`` lists
+couples two landmarks' rows (the 2 x 2 diagonal blocks when R is diagonal): ``pairs`` lists
 those (slot j, slot l), both orders, and only they are read. Per node, :func:`state_nodes`
 keeps ``par`` and ``dpar`` of :mod:`.horizon` (the pose block of c I and of c dI/dx, c dI/dy,
 c dI/dtheta), ``CP`` (n_nodes, n, 3), the pose columns of c I, and ``CL`` (n_nodes, len(pairs),
@@ -48,22 +50,42 @@ ROW_WIDTH = 5
 class StateSpec(NamedTuple):
     """What the general-n kernels add to :class:`~.specs.InformationSpec`.
 
-    landmarks (k,): the markers (indices into ``InformationSpec.markers``, which then hold their
-    current estimates) whose positions are states 3 + 2j, 4 + 2j; block (n_b,): the states whose
-    marginal information the criterion measures (sorted, distinct; all n of them: the whole
-    information matrix).
+    slots (m,): each measurement row's landmark slot j (its marker's position, which
+    ``InformationSpec.markers`` then holds as its current estimate, is states 3 + 2j, 4 + 2j),
+    -1 for a known marker (slots 0 .. k - 1; the rows of one marker share one); block (n_b,):
+    the states whose marginal information the criterion measures (sorted, distinct; all n of
+    them: the whole information matrix).
     """
 
-    landmarks: IntArray
+    slots: IntArray
     block: IntArray
 
 
 StateArg = StateSpec | tuple[Any, ...]
 
 
-def state_size(landmarks: IntArray) -> int:
-    """n = 3 + 2 k for k estimated landmarks."""
-    return 3 + 2 * int(np.asarray(landmarks).shape[0])
+def state_size(slots: IntArray) -> int:
+    """n = 3 + 2 k for the k landmarks of the rows' ``slots``."""
+    slots = np.asarray(slots, dtype=np.int64)
+    return 3 + 2 * (int(slots.max()) + 1 if slots.size else 0)
+
+
+def row_slots(owner: IntArray, estimated: IntArray) -> IntArray:
+    """Each row's slot (m,) for rows of the markers ``owner`` (m,) (:func:`sensectl.core.
+    sensors.expand`), when the markers ``estimated`` (k,) (in the state's order) are
+    landmarks."""
+    slot_of = {int(marker): j for j, marker in enumerate(np.asarray(estimated).tolist())}
+    return np.array([slot_of.get(int(a), -1) for a in np.asarray(owner).tolist()],
+                    dtype=np.int64)
+
+
+@jit_inline
+def _landmark_count(slots: IntArray) -> int:
+    """k, the number of landmark slots."""
+    k = 0
+    for a in range(slots.shape[0]):
+        k = max(k, slots[a] + 1)
+    return k
 
 
 @jit_inline
@@ -80,22 +102,25 @@ def _path_point(ctrl: FloatArray, span: IntArray, B: FloatArray, i: int) -> tupl
 
 
 @jit
-def landmark_pairs(landmarks: IntArray, R_inv: FloatArray) -> IntArray:
-    """The (slot j, slot l) pairs, both orders, whose markers R^-1 couples (j = l included when
-    the marker's R^-1 entry is non-zero): where c I's landmark block may be non-zero."""
-    k = landmarks.shape[0]
+def landmark_pairs(slots: IntArray, R_inv: FloatArray) -> IntArray:
+    """The (slot j, slot l, row a, row b) of every pair of landmark rows, both orders, that
+    R^-1 couples (a = b included when its entry is non-zero): where c I's landmark block may be
+    non-zero."""
+    m = slots.shape[0]
     count = 0
-    for j in range(k):
-        for o in range(k):
-            if R_inv[landmarks[j], landmarks[o]] != 0.0:
+    for a in range(m):
+        for b in range(m):
+            if slots[a] >= 0 and slots[b] >= 0 and R_inv[a, b] != 0.0:
                 count += 1
-    pairs = np.empty((count, 2), np.int64)
+    pairs = np.empty((count, 4), np.int64)
     e = 0
-    for j in range(k):
-        for o in range(k):
-            if R_inv[landmarks[j], landmarks[o]] != 0.0:
-                pairs[e, 0] = j
-                pairs[e, 1] = o
+    for a in range(m):
+        for b in range(m):
+            if slots[a] >= 0 and slots[b] >= 0 and R_inv[a, b] != 0.0:
+                pairs[e, 0] = slots[a]
+                pairs[e, 1] = slots[b]
+                pairs[e, 2] = a
+                pairs[e, 3] = b
                 e += 1
     return pairs
 
@@ -141,13 +166,14 @@ def _rows(info: InformationSpec, needed: Any, gx: float, gy: float, theta: float
 
 
 @jit
-def needed_markers(landmarks: IntArray, R_inv: FloatArray) -> Any:
-    """(m,) bool: the landmarks' markers and those R^-1 couples to one (the rows that the
+def needed_markers(slots: IntArray, R_inv: FloatArray) -> Any:
+    """(m,) bool: the landmarks' rows and those R^-1 couples to one (the rows that the
     landmark rows of c I read)."""
     m = R_inv.shape[0]
     needed = np.zeros(m, np.bool_)
-    for j in range(landmarks.shape[0]):
-        a = landmarks[j]
+    for a in range(m):
+        if slots[a] < 0:
+            continue
         needed[a] = True
         for b in range(m):
             if R_inv[a, b] != 0.0:
@@ -168,20 +194,20 @@ def _node_pose(ctrl: FloatArray, span: IntArray, B: FloatArray, par: FloatArray,
 @jit
 def state_nodes(
     ctrl: FloatArray, spline: SplineSpec, s_t: float, n_steps: int, info: InformationSpec,
-    landmarks: IntArray, pairs: IntArray, CP: FloatArray,
+    slots: IntArray, pairs: IntArray, CP: FloatArray,
 ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """span, B, par, dpar of :func:`.horizon.horizon_nodes`; fills CP (n_nodes, n, 3), the pose
     columns of c I at the 2 n_steps + 1 RK4 nodes over [s_t, 1], and returns CL (n_nodes,
     len(pairs), 2, 2), its landmark block's 2 x 2 blocks ``pairs`` (module docstring).
 
     The pose block is :func:`.horizon.horizon_nodes`'s (H's pose columns do not depend on what
-    is estimated); only the landmarks' rows are computed here, from the rows of the landmarks'
-    markers and of the markers R^-1 couples them to."""
+    is estimated); only the landmarks' rows are computed here, from the landmarks' measurement
+    rows and the rows R^-1 couples them to."""
     span, B, par, dpar = horizon_nodes(ctrl, spline, s_t, n_steps, info)
     m = info.markers.shape[0]
-    k = landmarks.shape[0]
+    k = _landmark_count(slots)
     n_nodes = span.shape[0]
-    needed = needed_markers(landmarks, info.R_inv)
+    needed = needed_markers(slots, info.R_inv)
     Hs = np.zeros((m, 3))
     dHs = np.zeros((m, 3, 3))
     CL = np.zeros((n_nodes, pairs.shape[0], 2, 2))
@@ -196,8 +222,10 @@ def state_nodes(
             CP[i] = np.nan
             CL[i] = np.nan
             continue
-        for j in range(k):  # rows 3 + 2j + u of c I = c H^T R^-1 H: H's are -Hs[a, u]
-            a = landmarks[j]
+        for a in range(m):  # rows 3 + 2j + u of c I = c H^T R^-1 H: H's are -Hs[a, u]
+            j = slots[a]
+            if j < 0:
+                continue
             for b in range(m):
                 r = c * info.R_inv[a, b]
                 if r == 0.0:
@@ -207,8 +235,8 @@ def state_nodes(
                     for w in range(3):
                         CP[i, 3 + 2 * j + u, w] += hu * Hs[b, w]
         for e in range(pairs.shape[0]):
-            a = landmarks[pairs[e, 0]]
-            b = landmarks[pairs[e, 1]]
+            a = pairs[e, 2]
+            b = pairs[e, 3]
             r = c * info.R_inv[a, b]
             for u in range(2):
                 for v in range(2):
@@ -243,7 +271,7 @@ def _table_inner(L: FloatArray, table: FloatArray, i: int, col: int) -> float:
 def state_cotangents(
     LP: FloatArray, weight: FloatArray, LL: FloatArray, pairs: IntArray, ctrl: FloatArray,
     span: IntArray, B: FloatArray, par: FloatArray, dpar: FloatArray, CP: FloatArray,
-    CL: FloatArray, info: InformationSpec, landmarks: IntArray, bar: FloatArray,
+    CL: FloatArray, info: InformationSpec, slots: IntArray, bar: FloatArray,
 ) -> None:
     """Add to bar (n_nodes, 4) = dJ/d(x, y, x', y') the measurement information's part.
 
@@ -255,9 +283,9 @@ def state_cotangents(
     c dI/dq are ``dpar``'s; the landmark rows' are taken from the measurement rows again
     (cheaper than storing them)."""
     m = info.markers.shape[0]
-    k = landmarks.shape[0]
+    k = _landmark_count(slots)
     n = LP.shape[1]
-    needed = needed_markers(landmarks, info.R_inv)
+    needed = needed_markers(slots, info.R_inv)
     Hs = np.zeros((m, 3))
     dHs = np.zeros((m, 3, 3))
     inv_v = 1.0 / info.speed
@@ -282,8 +310,10 @@ def state_cotangents(
                 gy = np.nan
                 gt = np.nan
             else:
-                for j in range(k):
-                    a = landmarks[j]
+                for a in range(m):
+                    j = slots[a]
+                    if j < 0:
+                        continue
                     for b in range(m):
                         r = c * info.R_inv[a, b]
                         if r == 0.0:
@@ -300,8 +330,8 @@ def state_cotangents(
                 for e in range(pairs.shape[0]):
                     jj = pairs[e, 0]
                     oo = pairs[e, 1]
-                    a = landmarks[jj]
-                    b = landmarks[oo]
+                    a = pairs[e, 2]
+                    b = pairs[e, 3]
                     r = wl * c * info.R_inv[a, b]
                     for u in range(2):
                         hu = Hs[a, u]

@@ -9,6 +9,13 @@ name                   h                                       R units          
 ``relative_bearing``   atan2(m_y - y, m_x - x) - theta         rad^2 s             pose
 =====================  ======================================  ==================  ===========
 
+A *sensor* measures a marker by one row of a model or, for the compound sensors of
+:data:`COMPOUND`, by several: ``range_bearing`` gives a range row and a world-frame bearing row
+per marker, ``range_relative_bearing`` a range and a robot-frame bearing (the common SLAM
+landmark sensor); its noise is the 2 x 2 diagonal block of R, one intensity per row in that
+row's units. :func:`expand` turns the markers' sensors into rows; everything downstream
+(the EKF, the kernels) sees rows.
+
 (:mod:`.row` says what a model module provides.) A run gives every marker a model (the codes
 of :data:`NAMES`, an int array beside the marker positions). The compiled EKF step and the
 information kernels call :func:`measurement_row` with a marker's code; :func:`information`
@@ -49,6 +56,32 @@ HEADING: tuple[bool, ...] = tuple(m.DEPENDS_ON_HEADING for m in MODELS)
 SQUARED_RANGE, RANGE, BEARING, RELATIVE_BEARING = tuple(
     MODELS.index(m) for m in (squared_range, range_, bearing, relative_bearing)
 )
+
+
+#: The compound sensors: each marker measured by one row of each of these models, in order.
+COMPOUND: dict[str, tuple[str, ...]] = {
+    "range_bearing": ("range", "bearing"),
+    "range_relative_bearing": ("range", "relative_bearing"),
+}
+#: Every sensor a marker may have: the row models and the compound sensors.
+SENSOR_NAMES: tuple[str, ...] = NAMES + tuple(COMPOUND)
+
+
+def row_models(sensor: str) -> tuple[str, ...]:
+    """The models of the rows by which ``sensor`` measures one marker."""
+    return COMPOUND.get(sensor, (sensor,))
+
+
+def expand(sensors: Sequence[str]) -> tuple[IntArray, IntArray]:
+    """The measurement rows of markers measured by ``sensors`` (one per marker): each row's
+    model code (r,) and the index of its marker (r,), the rows of a marker consecutive."""
+    row_codes: list[int] = []
+    owner: list[int] = []
+    for marker, sensor in enumerate(sensors):
+        for model in row_models(sensor):
+            row_codes.append(NAMES.index(model))
+            owner.append(marker)
+    return np.array(row_codes, dtype=np.int64), np.array(owner, dtype=np.int64)
 
 
 def codes(names: Sequence[str]) -> IntArray:
