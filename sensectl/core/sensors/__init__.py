@@ -29,7 +29,8 @@ every model here) and kernels over n(n+1)/2 unique entries (today six).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,10 +60,10 @@ SQUARED_RANGE, RANGE, BEARING, RELATIVE_BEARING = tuple(
 
 
 #: The compound sensors: each marker measured by one row of each of these models, in order.
-COMPOUND: dict[str, tuple[str, ...]] = {
+COMPOUND: Mapping[str, tuple[str, ...]] = MappingProxyType({
     "range_bearing": ("range", "bearing"),
     "range_relative_bearing": ("range", "relative_bearing"),
-}
+})
 #: Every sensor a marker may have: the row models and the compound sensors.
 SENSOR_NAMES: tuple[str, ...] = NAMES + tuple(COMPOUND)
 
