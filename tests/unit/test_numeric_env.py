@@ -78,8 +78,15 @@ def test_a_user_override_shows_in_the_fingerprint() -> None:
 
 
 def test_the_kernel_cache_is_keyed_by_the_target(monkeypatch: pytest.MonkeyPatch) -> None:
-    pinned = sensectl.compiled_sources_digest()
-    monkeypatch.setenv("NUMBA_CPU_NAME", "znver3")
-    assert sensectl.compiled_sources_digest() != pinned
-    monkeypatch.delenv("NUMBA_CPU_NAME")
-    assert sensectl.compiled_sources_digest() != pinned
+    """Whatever target this process runs under (the pin, or one a user set): each target has
+    its own digest, and so its own cache folder."""
+    digests = {}
+    for target in ("x86-64-v3", "znver3", None):
+        if target is None:
+            monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
+        else:
+            monkeypatch.setenv("NUMBA_CPU_NAME", target)
+        digests[target] = sensectl.compiled_sources_digest()
+    assert len(set(digests.values())) == len(digests), digests
+    monkeypatch.setenv("NUMBA_CPU_FEATURES", "+avx2")
+    assert sensectl.compiled_sources_digest() != digests[None]
