@@ -3,6 +3,7 @@ fingerprint keys, and that this process runs pinned (the suite computes the CLI'
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -69,12 +70,20 @@ def test_a_user_override_shows_in_the_fingerprint() -> None:
     another ``id``, so a folder or a stored-digits comparison knows they are not the pin's."""
     code = ("import json, sensectl.numeric_env as e; d = e.fingerprint(); "
             "print(json.dumps([d['blas'], d['id'], e.is_pinned(d)]))")
-    env = {**os.environ, "OPENBLAS_CORETYPE": "SandyBridge"}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         check=True).stdout
-    blas, env_id, pinned = __import__("json").loads(out)
-    assert blas == "Sandybridge" and not pinned
-    assert env_id != numeric_env.fingerprint()["id"]
+    # two children that pin themselves (whatever this process runs under, e.g. the suite run
+    # under an emulated target), one of them with the user's BLAS core
+    clean = {k: v for k, v in os.environ.items() if k not in numeric_env.PINNED_VARIABLES}
+
+    def child(**extra: str) -> tuple[str, str, bool]:
+        out = subprocess.run([sys.executable, "-c", code], env={**clean, **extra},
+                             capture_output=True, text=True, check=True).stdout
+        blas, env_id, pinned = json.loads(out)
+        return blas, env_id, pinned
+
+    _, pinned_id, pinned = child()
+    blas, env_id, overridden = child(OPENBLAS_CORETYPE="SandyBridge")
+    assert pinned and blas == "Sandybridge" and not overridden
+    assert env_id != pinned_id
 
 
 def test_the_kernel_cache_is_keyed_by_the_target(monkeypatch: pytest.MonkeyPatch) -> None:
