@@ -25,10 +25,9 @@ from sensectl.core.kernels.state import (
     StateArg,
     StateSpec,
     assemble,
-    landmark_pairs,
     landmark_sum,
     state_cotangents,
-    state_nodes,
+    state_tables,
 )
 from sensectl.core.types import FloatArray
 
@@ -101,13 +100,8 @@ def og_cost_grad_n(
     h6 = h / 6.0
     h3 = h / 3.0
     n_nodes = 2 * n_steps + 1
-    pairs = landmark_pairs(state.slots, info.R_inv)
-    size = n_nodes * n * 3  # the two large tables in one block (see :mod:`.state`)
-    work = np.empty(2 * size)
-    CP = work[:size].reshape((n_nodes, n, 3))
-    OP = work[size:].reshape((n_nodes, n, 3))
-    span, B, par, dpar, CL = state_nodes(ctrl, spline, s_t, n_steps, info, state.slots,
-                                         pairs, CP)
+    span, B, par, dpar, CP, CL, pairs, OP, _ = state_tables(ctrl, spline, s_t, info, state, n,
+                                                           0)
 
     ab = np.empty((n_steps, 2))
     sa = 0.0
@@ -139,7 +133,6 @@ def og_cost_grad_n(
     LL = np.ascontiguousarray(Lfull[3:, 3:])
 
     bar = np.zeros((n_nodes, 4))
-    OP[:, :, :] = 0.0
     weight = np.zeros(n_nodes)
     abar = 0.0
     bbar = 0.0

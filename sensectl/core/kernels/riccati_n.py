@@ -34,10 +34,9 @@ from sensectl.core.kernels.state import (
     StateArg,
     StateSpec,
     assemble,
-    landmark_pairs,
     landmark_sum,
     state_cotangents,
-    state_nodes,
+    state_tables,
 )
 from sensectl.core.types import FloatArray
 
@@ -181,15 +180,10 @@ def cre_cost_grad_n(
     h6 = h / 6.0
     h3 = h / 3.0
     n_nodes = 2 * n_steps + 1
-    pairs = landmark_pairs(state.slots, info.R_inv)
-    # the large tables in one block (see :mod:`.state`); the stage states' Z are recomputed
-    size = n_nodes * n * 3
-    work = np.empty(4 * n_steps * n * 3 + 2 * size)
-    CP = work[:size].reshape((n_nodes, n, 3))
-    LP = work[size:2 * size].reshape((n_nodes, n, 3))
-    Us = work[2 * size:].reshape((n_steps, 4, n, 3))
-    span, B, par, dpar, CL = state_nodes(ctrl, spline, s_t, n_steps, info, state.slots,
-                                         pairs, CP)
+    # the stage states share the tables' block; their Z are recomputed in the backward sweep
+    span, B, par, dpar, CP, CL, pairs, LP, stages = state_tables(
+        ctrl, spline, s_t, info, state, n, 4 * n_steps * n * 3)
+    Us = stages.reshape((n_steps, 4, n, 3))
 
     # forward sweep over the pose columns; the landmark block gathers the rank-two updates
     Z = np.empty((3, n))
@@ -241,7 +235,6 @@ def cre_cost_grad_n(
     L = np.ascontiguousarray(Lfull[:, :3])
     LL = np.ascontiguousarray(Lfull[3:, 3:])
     bar = np.zeros((n_nodes, 4))
-    LP[:, :, :] = 0.0
     weight = np.zeros(n_nodes)
     A = np.zeros((n, 3))
     Lm = np.empty((n, 3))

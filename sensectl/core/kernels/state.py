@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from sensectl.core._jit import jit, jit_inline
 from sensectl.core.kernels.horizon import CDT, CDX, CDY, CI, DX, DY, INV_N2, horizon_nodes
 from sensectl.core.kernels.specs import InformationSpec, SplineSpec
-from sensectl.core.sensors import measurement_row
+from sensectl.core.sensors import measurement_row, store_row
 from sensectl.core.types import FloatArray
 
 IntArray = NDArray[np.int64]
@@ -139,29 +139,16 @@ def _unpack(table: FloatArray, i: int, col: int, out: FloatArray) -> None:
 @jit_inline
 def _rows(info: InformationSpec, needed: Any, gx: float, gy: float, theta: float,
           Hs: FloatArray, dHs: FloatArray) -> bool:
-    """The pose values Hs[a] (3,) and derivatives dHs[a, q, u] = d H_u / d q (q: x, y, theta)
-    of the measurement rows of the ``needed`` markers at the pose (gx, gy, theta); a landmark's
-    columns are -Hs[a, :2] (its derivatives -dHs[a, :, :2]). False where one is singular."""
+    """The pose values Hs[a] (3,) and derivatives dHs[a, u, q] = d H_u / d q (q: x, y, theta)
+    of the measurement rows of the ``needed`` markers at the pose (gx, gy, theta)
+    (:func:`sensectl.core.sensors.store_row`); a landmark's columns are -Hs[a, :2] (their
+    derivatives -dHs[a, :2]). False where one is singular."""
     ok_all = True
     for a in range(info.markers.shape[0]):
-        if not needed[a]:
-            continue
-        ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = measurement_row(
-            info.models[a], gx, gy, theta, info.markers[a, 0], info.markers[a, 1]
-        )
-        ok_all = ok_all and ok
-        Hs[a, 0] = h0
-        Hs[a, 1] = h1
-        Hs[a, 2] = h2
-        dHs[a, 0, 0] = d00
-        dHs[a, 1, 0] = d01
-        dHs[a, 2, 0] = d02
-        dHs[a, 0, 1] = d10
-        dHs[a, 1, 1] = d11
-        dHs[a, 2, 1] = d12
-        dHs[a, 0, 2] = d20
-        dHs[a, 1, 2] = d21
-        dHs[a, 2, 2] = d22
+        if needed[a]:
+            row = measurement_row(info.models[a], gx, gy, theta, info.markers[a, 0],
+                                  info.markers[a, 1])
+            ok_all = store_row(row, a, Hs, dHs) and ok_all
     return ok_all
 
 
@@ -244,6 +231,29 @@ def state_nodes(
     return span, B, par, dpar, CL
 
 
+@jit
+def state_tables(
+    ctrl: FloatArray, spline: SplineSpec, s_t: float, info: InformationSpec, state: StateSpec,
+    n: int, extra: int,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, IntArray,
+           FloatArray, FloatArray]:
+    """What both general-n kernels set up: the landmark ``pairs`` and :func:`state_nodes`'
+    tables, with the large ones in one block (module docstring): CP (n_nodes, n, 3), the
+    cotangents' pose columns (n_nodes, n, 3), zeroed, and ``extra`` more floats for the
+    kernel's own (the stage states of CRE). Returns span, B, par, dpar, CP, CL, pairs, the
+    cotangent table and the extra floats (extra,)."""
+    n_nodes = 2 * info.n_steps + 1
+    pairs = landmark_pairs(state.slots, info.R_inv)
+    size = n_nodes * n * 3
+    work = np.empty(2 * size + extra)
+    CP = work[:size].reshape((n_nodes, n, 3))
+    cotangents = work[size:2 * size].reshape((n_nodes, n, 3))
+    cotangents[:, :, :] = 0.0
+    span, B, par, dpar, CL = state_nodes(ctrl, spline, s_t, info.n_steps, info, state.slots,
+                                         pairs, CP)
+    return span, B, par, dpar, CP, CL, pairs, cotangents, work[2 * size:]
+
+
 @jit_inline
 def landmark_sum(YL: FloatArray, weight: FloatArray, CL: FloatArray, pairs: IntArray) -> None:
     """YL (2k, 2k) += sum_i weight[i] c I_i over the landmark blocks ``pairs``."""
@@ -324,9 +334,9 @@ def state_cotangents(
                             for w in range(3):
                                 lw = 2.0 * r * L[row, w]
                                 hw = Hs[b, w]
-                                gx += lw * (hu * dHs[b, 0, w] - dHs[a, 0, u] * hw)
-                                gy += lw * (hu * dHs[b, 1, w] - dHs[a, 1, u] * hw)
-                                gt += lw * (hu * dHs[b, 2, w] - dHs[a, 2, u] * hw)
+                                gx += lw * (hu * dHs[b, w, 0] - dHs[a, u, 0] * hw)
+                                gy += lw * (hu * dHs[b, w, 1] - dHs[a, u, 1] * hw)
+                                gt += lw * (hu * dHs[b, w, 2] - dHs[a, u, 2] * hw)
                 for e in range(pairs.shape[0]):
                     jj = pairs[e, 0]
                     oo = pairs[e, 1]
@@ -338,9 +348,9 @@ def state_cotangents(
                         for v in range(2):
                             lv = r * LL[2 * jj + u, 2 * oo + v]
                             hv = Hs[b, v]
-                            gx += lv * (hu * dHs[b, 0, v] + dHs[a, 0, u] * hv)
-                            gy += lv * (hu * dHs[b, 1, v] + dHs[a, 1, u] * hv)
-                            gt += lv * (hu * dHs[b, 2, v] + dHs[a, 2, u] * hv)
+                            gx += lv * (hu * dHs[b, v, 0] + dHs[a, u, 0] * hv)
+                            gy += lv * (hu * dHs[b, v, 1] + dHs[a, u, 1] * hv)
+                            gt += lv * (hu * dHs[b, v, 2] + dHs[a, u, 2] * hv)
         dx = par[i, DX]
         dy = par[i, DY]
         inv_n2 = par[i, INV_N2]

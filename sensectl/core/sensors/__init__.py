@@ -131,6 +131,26 @@ def singular_markers(markers: FloatArray, models: IntArray) -> FloatArray:
 
 
 @jit_inline
+def store_row(row: Row, a: int, Hs: FloatArray, dHs: FloatArray) -> bool:
+    """Hs[a] (3,) = the row's H and dHs[a, i, k] = dH_i/dq_k (q: x, y, theta) of a
+    :data:`~sensectl.core.sensors.row.Row`; returns whether the measurement is defined there."""
+    ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = row
+    Hs[a, 0] = h0
+    Hs[a, 1] = h1
+    Hs[a, 2] = h2
+    dHs[a, 0, 0] = d00
+    dHs[a, 0, 1] = d01
+    dHs[a, 0, 2] = d02
+    dHs[a, 1, 0] = d10
+    dHs[a, 1, 1] = d11
+    dHs[a, 1, 2] = d12
+    dHs[a, 2, 0] = d20
+    dHs[a, 2, 1] = d21
+    dHs[a, 2, 2] = d22
+    return ok
+
+
+@jit_inline
 def is_angle(code: int) -> bool:
     """Whether model ``code`` measures an angle (its module's ``ANGLE``: the innovation is
     wrapped)."""
@@ -184,22 +204,8 @@ def _information_pairs(
     m = markers.shape[0]
     ok_all = True
     for a in range(m):
-        ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = measurement_row(
-            models[a], x, y, theta, markers[a, 0], markers[a, 1]
-        )
-        ok_all = ok_all and ok
-        Hs[a, 0] = h0
-        Hs[a, 1] = h1
-        Hs[a, 2] = h2
-        dHs[a, 0, 0] = d00
-        dHs[a, 0, 1] = d01
-        dHs[a, 0, 2] = d02
-        dHs[a, 1, 0] = d10
-        dHs[a, 1, 1] = d11
-        dHs[a, 1, 2] = d12
-        dHs[a, 2, 0] = d20
-        dHs[a, 2, 1] = d21
-        dHs[a, 2, 2] = d22
+        row = measurement_row(models[a], x, y, theta, markers[a, 0], markers[a, 1])
+        ok_all = store_row(row, a, Hs, dHs) and ok_all
     for k in range(4):
         for e in range(6):
             out[k, e] = 0.0
