@@ -68,6 +68,15 @@ class SensingConfig:
     measurement_noise: tuple[float | tuple[float, ...], ...] = (0.9, 0.9)
     keep_out: float = 0.5  # [m] pre-planner and law keep paths this far from range/bearing markers
     actuation_noise: tuple[float, float] = (0.9, 0.9)
+    # per marker: its position is estimated with the pose (a landmark of the state); () none
+    estimated: tuple[bool, ...] = ()
+    # per marker [m^2]: the prior variance of each coordinate of an estimated marker
+    prior: tuple[float, ...] = ()
+
+    @property
+    def landmarks(self) -> tuple[int, ...]:
+        """The estimated markers' indices, in the state's order (slot j is the j-th)."""
+        return tuple(i for i, flag in enumerate(self.estimated) if flag)
 
 
 @dataclass(frozen=True)
@@ -120,6 +129,9 @@ class PlannerConfig:
     replan: bool = True  # re-plan online (the paper); False executes the pre-planned path
     # "propagated" (eq. 7 from the filter's P^-1) | "sum" (Problem 2's literal sum)
     prediction: Literal["propagated", "sum"] = "propagated"
+    # the block of the state the measure makes certain (its marginal information): "robot"
+    # (the pose, the paper's), "landmarks" (the estimated markers), "full" (the whole state)
+    objective: Literal["robot", "landmarks", "calibration", "full"] = "robot"
 
 
 @dataclass(frozen=True)

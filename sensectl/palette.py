@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 
 __all__ = [
+    "LANDMARK_COLORS",
     "OKABE_ITO",
     "PLANNER_COLORS",
     "SPARE_COLORS",
@@ -110,3 +111,13 @@ def planner_color(planner: str) -> str:
 def planner_rgb(planner: str) -> RGB:
     """:func:`planner_color` as integers 0-255."""
     return rgb(planner_color(planner))
+
+
+#: The colours (RGB 0-255) of the estimated landmarks in one run's recordings, the j-th
+#: estimated marker taking the j-th (cycling): its true position, estimate, ellipse and plots.
+#: Clear of the planners' hues (:data:`PLANNER_COLORS`, whose colour is the
+#: plan's), the estimate's gold and the markers' grey, legible on a dark and a light background
+#: (a contrast of at least 2:1 on white, 4:1 on black): tab10's cyan, purple, pink and olive.
+LANDMARK_COLORS: tuple[tuple[int, int, int], ...] = (
+    (23, 190, 207), (148, 103, 189), (227, 119, 194), (188, 189, 34),
+)

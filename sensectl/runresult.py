@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +41,13 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "actual_cov_lambda_max",
     "actual_cov_trace",
     "nees",
+    "state_dim",
+    "landmark_err_rms",
+    "landmark_err_max",
+    "landmark_cov_lambda_max",
+    "landmark_area_3sigma",
+    "filter_landmark_cov_lambda_max",
+    "actual_landmark_cov_lambda_max",
     "coherency_rms",
     "coherency_max",
     "coherency_theta_max",
@@ -50,6 +59,7 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "preplan_gap",
     "optimum_distinct",
     "iterations",
+    "ascent_suspended",
     "wall_s",
     "ms_per_iteration",
 )
@@ -99,8 +109,32 @@ NUMERIC_ENVIRONMENT = "numeric_environment"
 TIMING_COLUMNS: tuple[str, ...] = ("wall_s", "ms_per_iteration")
 
 
-def timeseries_columns(n_markers: int) -> tuple[str, ...]:
-    return TIMESERIES_BASE + tuple(f"z_{i + 1}" for i in range(n_markers)) + TIMESERIES_TAIL
+#: An estimated marker's columns of ``timeseries.parquet`` (after the tail), ``{i}`` its
+#: 1-based marker number: its true position, the filter's estimate and the filter's covariance.
+LANDMARK_COLUMNS: tuple[str, ...] = (
+    "marker_{i}_x", "marker_{i}_y", "marker_{i}_x_hat", "marker_{i}_y_hat",
+    "marker_{i}_P_xx", "marker_{i}_P_xy", "marker_{i}_P_yy",
+)
+
+
+def landmark_numbers(columns: Iterable[Any]) -> tuple[int, ...]:
+    """The 1-based numbers of the estimated markers among a time series' column names
+    ``columns`` (those with every column of :data:`LANDMARK_COLUMNS`), increasing; empty for a
+    run without estimated markers."""
+    names = {str(c) for c in columns}
+    found = {int(m.group(1)) for name in names if (m := _LANDMARK_KEY.fullmatch(name))}
+    return tuple(sorted(i for i in found if all(c.format(i=i) in names for c in LANDMARK_COLUMNS)))
+
+
+_LANDMARK_KEY = re.compile(r"marker_(\d+)_x_hat")
+
+
+def timeseries_columns(n_markers: int, landmarks: tuple[int, ...] = ()) -> tuple[str, ...]:
+    """The time series' columns for ``n_markers`` measurement rows and the estimated markers
+    ``landmarks`` (0-based marker indices, :data:`LANDMARK_COLUMNS` for each)."""
+    extra = tuple(name.format(i=i + 1) for i in landmarks for name in LANDMARK_COLUMNS)
+    return (TIMESERIES_BASE + tuple(f"z_{i + 1}" for i in range(n_markers)) + TIMESERIES_TAIL
+            + extra)
 
 
 def plan_columns(n_ctrl: int) -> tuple[str, ...]:

@@ -200,6 +200,7 @@ class Scenario(BaseModel):
             raise _rules_error([(("planner", "period"),
                                  f"must be a positive integer multiple of simulation.dt "
                                  f"({_num(dt)} s), got {_num(period)} s")])
+        self._check_objective()
         for label, values in grid(self.sweep):
             try:
                 self._point(values)
@@ -208,6 +209,19 @@ class Scenario(BaseModel):
                 raise _rules_error([(("sweep",), f"grid point {label} ({where}): {line}")
                                     for line in exc.problems]) from None
         return self
+
+    def _check_objective(self) -> None:
+        """``planner.objective`` names a block the state has."""
+        objective = self.planner.objective
+        if objective == "landmarks" and not any(self.markers.estimated):
+            raise _rules_error([(("planner", "objective"),
+                                 "'landmarks' measures the estimated markers, but "
+                                 "markers.estimated flags none")])
+        if objective == "calibration":
+            raise _rules_error([(("planner", "objective"),
+                                 "'calibration' measures estimated robot parameters, which "
+                                 "this version cannot estimate yet (use 'robot', 'landmarks' "
+                                 "or 'full')")])
 
     # ---- public API -------------------------------------------------------------------------
 
@@ -229,7 +243,8 @@ class Scenario(BaseModel):
                 keep_out=m.keep_out,
                 measurement_noise=tuple(tuple(m.scale * x for x in n) if isinstance(n, tuple)
                                         else m.scale * n for n in m.noise),
-                actuation_noise=(a.scale * a.noise[0], a.scale * a.noise[1])),
+                actuation_noise=(a.scale * a.noise[0], a.scale * a.noise[1]),
+                estimated=tuple(m.estimated), prior=m.resolved_priors()),
             **{name: _copy_section(getattr(self, name), config_type)
                for name, config_type in CONFIG_SECTIONS.items()},
         )

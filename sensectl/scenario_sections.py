@@ -202,6 +202,23 @@ class MarkersSection(BaseModel):
                     "marker whose measurement is singular there (range, bearing, relative "
                     "bearing; not the squared range): their information grows without bound "
                     "at the marker. 0 turns it off.")
+    estimated: tuple[Flag, ...] = Field(
+        default=(),
+        description="Per marker, whether its position is estimated with the pose (a landmark "
+                    "of the state, active SLAM): [true, false, ...], one flag per position; "
+                    "empty: every position is known (the paper's). An estimated marker starts "
+                    "at its position with the prior variance `prior` on each coordinate; its "
+                    "true position is drawn around it per seed (the seed's stream 4). It is "
+                    "static: no process noise.")
+    prior: tuple[PositiveReal, ...] = Field(
+        default=(),
+        description="Prior variance [m^2] (> 0) of each coordinate of an estimated marker's "
+                    "position: one value for all, or one per marker (a known marker's entry "
+                    "is not used). Required when a marker is estimated.")
+    prior_scale: PositiveReal = Field(
+        default=1.0,
+        description="Factor multiplying every prior variance (> 0, dimensionless). Handy to "
+                    "sweep.")
 
     def resolved_models(self) -> tuple[str, ...]:
         """Each marker's model: ``models``, or ``model`` for every marker."""
@@ -218,6 +235,7 @@ class MarkersSection(BaseModel):
                                           f"marker) or none, got {len(self.models)}"))
         elif len(self.noise) == len(self.positions):
             problems += _noise_shape_problems(self.resolved_models(), self.noise)
+        problems += self._landmark_problems()
         for i, j in itertools.combinations(range(len(self.positions)), 2):
             (xi, yi), (xj, yj) = self.positions[i], self.positions[j]
             if math.hypot(xi - xj, yi - yj) < MARKER_MIN_DISTANCE:
@@ -226,6 +244,29 @@ class MarkersSection(BaseModel):
         if problems:
             raise _rules_error(problems)
         return self
+
+
+    def _landmark_problems(self) -> list[tuple[Loc, str]]:
+        """``estimated``: none or one flag per marker; ``prior``: one value or one per marker,
+        given when a marker is estimated."""
+        m = len(self.positions)
+        problems: list[tuple[Loc, str]] = []
+        if self.estimated and len(self.estimated) != m:
+            problems.append((("estimated",), f"expected {m} flags (one per marker) or none, "
+                                             f"got {len(self.estimated)}"))
+        if self.prior and len(self.prior) not in (1, m):
+            problems.append((("prior",), f"expected one value or {m} (one per marker), got "
+                                         f"{len(self.prior)}"))
+        if any(self.estimated) and not self.prior:
+            problems.append((("prior",), "required when a marker is estimated: the prior "
+                                         "variance [m^2] of its coordinates"))
+        return problems
+
+    def resolved_priors(self) -> tuple[float, ...]:
+        """The prior variance of each marker (``prior`` broadcast, times ``prior_scale``; ()
+        when none is given)."""
+        prior = tuple(self.prior_scale * p for p in self.prior)
+        return prior * len(self.positions) if len(prior) == 1 else prior
 
 
 def _noise_shape_problems(sensors: tuple[str, ...],
@@ -440,6 +481,19 @@ class PlannerSection(BaseModel):
         default=_DEFAULTS.planner.prediction,
         description="CRE's predicted information: 'propagated' (eq. 7 from the filter's P^-1, "
                     "the default) or 'sum' (Problem 2's literal memory + future sum).")
+
+    objective: Literal["robot", "landmarks", "calibration", "full"] = Field(
+        default=_DEFAULTS.planner.objective,
+        description="The block of the state the information measure makes certain: its "
+                    "criterion is taken of the block's marginal information, the inverse of "
+                    "its block of P = Y^-1 (the Schur complement of Y). 'robot' the pose "
+                    "(x, y, theta; the paper's), 'landmarks' the estimated markers' positions, "
+                    "'full' the whole state. Units: positions are in m and the heading in "
+                    "rad, weighed 1 m : 1 rad as the paper's lambda_min of the 3 x 3 "
+                    "information already does; "
+                    "landmark positions are in m like the robot's, so 'full' mixes no new unit "
+                    "(docs/method.md, 'The augmented state'). 'calibration' is refused until "
+                    "robot parameters can be estimated.")
 
     @model_validator(mode="after")
     def _check_planner(self) -> Self:

@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-#: The purposes: the initial random path, the actuation noise, the measurement noise, and the
-#: further random starts of the offline optimum (drawn only when it is asked for).
+#: The purposes: the initial random path, the actuation noise, the measurement noise, the
+#: further random starts of the offline optimum (drawn only when it is asked for), and the
+#: truth of what the state estimates besides the pose (the estimated markers' true positions;
+#: drawn only when a marker is estimated).
 PURPOSE_PATH, PURPOSE_ACTUATION, PURPOSE_MEASUREMENT, PURPOSE_OPTIMUM = 0, 1, 2, 3
+PURPOSE_TRUTH = 4
 
 
 def stream(entropy: int, seed: int, purpose: int) -> np.random.Generator:

@@ -13,7 +13,11 @@ Per simulation step of length dt (the last one shortened so that the path ends e
    is left (the plan is then final); with ``[planner] replan = false`` never (the pre-planned
    path is executed open loop on the plan).
 
-Items 1-5 are one compiled call, :func:`sensectl.core.loop_step.step`. The loop's state between
+Items 1-5 are one compiled call, :func:`sensectl.core.loop_step.step` (the paper's state), or
+:func:`sensectl.core.loop_step_n.step_n` over the augmented state q = (x, y, theta, l_1 .. l_k)
+when ``[markers] estimated`` flags k markers (static landmarks: the belief, the three
+covariances and NEES over n = 3 + 2k states; the planners measure the ``[planner] objective``'s
+block at the landmarks' current estimates, :meth:`PlanningProblem.at`). The loop's state between
 two steps is a :class:`LoopState`; :func:`advance` takes one and returns the next; the
 :class:`~sensectl.runlog.RunLog` records the rows.
 
@@ -28,7 +32,8 @@ gains, true V).
 
 Random streams derive from ``SeedSequence(entropy=config.seed, spawn_key=(seed, purpose))``:
 purpose 0 the initial random path, 1 the actuation noise, 2 the measurement noise, 3 the
-further random starts of the offline optimum (drawn only when it is asked for), all from
+further random starts of the offline optimum (drawn only when it is asked for), 4 the estimated
+markers' true positions (drawn only when a marker is estimated), all from
 :func:`sensectl.seeds.stream`. The planner never enters the key, so every planner of a seed
 sees the same path guess and the same noise.
 
@@ -42,13 +47,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
 
 from sensectl.config import RunConfig
-from sensectl.core import bspline, ekf, kernels, loop_step, sensors
+from sensectl.core import bspline, ekf, kernels, loop_step, loop_step_n, sensors
 from sensectl.core.angles import wrap
 from sensectl.core.ekf import Belief
 from sensectl.core.types import FloatArray
@@ -58,7 +63,7 @@ from sensectl.preplanning import Preplan, preplan
 from sensectl.preplanning.optimum import Optimum, offline_optimum, starts
 from sensectl.runlog import PreplanEnd, RunEnd, RunLog, summary_row
 from sensectl.runresult import RunResult
-from sensectl.seeds import PURPOSE_OPTIMUM, stream, streams
+from sensectl.seeds import PURPOSE_OPTIMUM, PURPOSE_TRUTH, stream, streams
 
 #: The plan is final once less than this fraction of the energy budget is left (the last ~0.5 s
 #: of a Table I run): the robot then finishes the frozen path on its feedforward inputs.
@@ -96,10 +101,16 @@ class Loop:
     V_chol: FloatArray  # (2, 2) lower Cholesky factor of the true V
     steps_per_update: int  # simulation steps per planner period
     step_spec: loop_step.StepSpec  # what the compiled step reads of all the above
+    # (k, 2) the estimated markers' true positions (:func:`true_landmarks`), in slot order
+    landmarks: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @staticmethod
-    def of(config: RunConfig, planner: str) -> Loop:
+    def of(config: RunConfig, planner: str, landmarks: FloatArray | None = None) -> Loop:
+        """The loop of ``planner`` on ``config``; ``landmarks`` the estimated markers' truth
+        (default: at their nominal positions)."""
         problem = PlanningProblem.from_config(config)
+        if landmarks is None:
+            landmarks = _nominal_landmarks(config)
         plan_obj = make_planner(planner)
         cfg = config.planner
         V_filter = problem.V if plan_obj.filter_models_actuation_noise(cfg) else np.zeros((2, 2))
@@ -119,7 +130,27 @@ class Loop:
                 markers=problem.markers, models=problem.information.models, R=problem.R,
                 R_chol=R_chol, V=problem.V, V_chol=V_chol, V_filter=V_filter,
             ),
+            landmarks=np.ascontiguousarray(landmarks, dtype=np.float64).reshape(-1, 2),
         )
+
+
+def _nominal_landmarks(config: RunConfig) -> FloatArray:
+    """The estimated markers' nominal positions (k, 2), in slot order."""
+    markers = np.asarray(config.sensing.markers, dtype=np.float64).reshape(-1, 2)
+    return markers[list(config.sensing.landmarks)].reshape(-1, 2)
+
+
+def true_landmarks(config: RunConfig, seed: int) -> FloatArray:
+    """The estimated markers' true positions (k, 2) of seed index ``seed``: each drawn around
+    its nominal position with its prior, l_j ~ N(m_j, prior_j I_2), from the seed's stream of
+    ``PURPOSE_TRUTH`` (drawn only when a marker is estimated, so no other stream moves, and
+    without the planner, so every planner of a seed meets the same map)."""
+    nominal = _nominal_landmarks(config)
+    if not nominal.size:
+        return nominal
+    prior = np.asarray(config.sensing.prior, dtype=np.float64)[list(config.sensing.landmarks)]
+    xi = stream(config.seed, seed, PURPOSE_TRUTH).standard_normal(nominal.shape)
+    return np.asarray(nominal + np.sqrt(prior)[:, None] * xi, dtype=np.float64)
 
 
 def _factor(V: FloatArray) -> FloatArray:
@@ -138,10 +169,10 @@ class LoopState(NamedTuple):
     t: float  # [s]
     s: float  # path parameter in [0, 1]
     k: int  # simulation steps taken
-    q: FloatArray  # (3,) the true state
-    belief: Belief  # the planner's filter
-    P_cons: FloatArray  # (3, 3) the consistent covariance
-    P_act: FloatArray  # (3, 3) the actual error covariance of the filter used
+    q: FloatArray  # (3,) the true pose (estimated markers' truth: ``Loop.landmarks``)
+    belief: Belief  # the planner's filter, over n = 3 + 2k states
+    P_cons: FloatArray  # (n, n) the consistent covariance
+    P_act: FloatArray  # (n, n) the actual error covariance of the filter used
     ctrl: FloatArray  # (N, 2) the current plan
     energy_spent: float  # E(s_0, s_t) (eq. 6)
     u: FloatArray  # (2,) the last commanded wheel speeds
@@ -170,9 +201,14 @@ def advance(
     problem = loop.problem
     start = loop_step.StepState(state.s, state.q, state.belief.mean, state.belief.cov,
                                 state.P_cons, state.P_act)
-    code, h, speed_s, d_energy, u, z, after = loop_step.step(
-        state.ctrl, loop.step_spec, start, xi_w, xi_z
-    )
+    if problem.state is None:
+        code, h, speed_s, d_energy, u, z, after = loop_step.step(
+            state.ctrl, loop.step_spec, start, xi_w, xi_z
+        )
+    else:
+        code, h, speed_s, d_energy, u, z, after = loop_step_n.step_n(
+            state.ctrl, loop.step_spec, start, problem.state.slots, loop.landmarks, xi_w, xi_z
+        )
     min_speed = min(state.min_speed, speed_s)
     if code == loop_step.SINGULAR_PATH:
         return Advance(
@@ -211,7 +247,7 @@ def advance(
     if replan and moved.s < 1.0 and moved.k % loop.steps_per_update == 0 and not final:
         return _replan(loop, moved, log)
     q_gamma, _ = kernels.coherency(moved.ctrl, problem.knots, problem.degree, moved.s)
-    coherency = q_gamma - moved.belief.mean
+    coherency = q_gamma - moved.belief.mean[:3]
     coherency[2] = float(wrap(coherency[2]))
     return Advance(moved._replace(coherency=coherency))
 
@@ -220,15 +256,22 @@ def _replan(loop: Loop, state: LoopState, log: RunLog) -> Advance:
     """One update of the task law at ``state`` (recorded in ``log``)."""
     problem = loop.problem
     tic = time.perf_counter()
+    info = ekf.information(state.belief.cov)
     try:
-        step = law_step(
-            problem, loop.planner, state.ctrl, state.s, state.belief.mean,
-            ekf.information(state.belief.cov), state.energy_spent,
-        )  # fmt: skip
+        step = law_step(problem, loop.planner, state.ctrl, state.s, state.belief.mean, info,
+                        state.energy_spent)
     except np.linalg.LinAlgError:  # the predicted information is not finite
-        log.updates += 1
-        return Advance(state, f"the planner's predicted information is not finite at "
-                              f"t = {state.t:.3f} s ({_singularity(problem, state)})")
+        placed = problem.at(state.belief.mean)
+        near = _marker_in_reach(placed, state)
+        if near is None or problem.state is None or problem.state.slots[near.row] < 0:
+            log.updates += 1
+            return Advance(state, f"the planner's predicted information is not finite at "
+                                  f"t = {state.t:.3f} s ({_singularity(placed, state)})")
+        # an estimated marker's estimate moved onto the plan (no planner could foresee it):
+        # no information task this update; the keep-out barrier moves the path off it
+        step = law_step(problem, loop.planner, state.ctrl, state.s, state.belief.mean, info,
+                        state.energy_spent, measure=False)
+        log.ascent_suspended += 1
     log.planner_seconds += time.perf_counter() - tic
     log.updates += 1
     if not loop_step.finite(step.ctrl):
@@ -252,26 +295,46 @@ DIAGNOSIS_SAMPLES = 400
 JUMP = 1.0
 
 
+class MarkerInReach(NamedTuple):
+    """A marker whose measurement is singular at its position, within reach of the plan."""
+
+    gap: float  # [m] the plan's closest approach
+    row: int  # its (first) measurement row
+    marker: int  # its number, 1-based
+    s: float  # where on the plan
+
+
+def _marker_in_reach(problem: PlanningProblem, state: LoopState) -> MarkerInReach | None:
+    """The singular marker closest to the remaining plan when it is within ``keep_out`` (or
+    delta_min) of it, else None."""
+    markers = problem.markers
+    singular = sensors.singular_mask(problem.information.models)
+    if not singular.any():
+        return None
+    s = np.linspace(state.s, 1.0, DIAGNOSIS_SAMPLES)
+    points = bspline.evaluate(state.ctrl, problem.knots, problem.degree, s)
+    gaps = np.hypot(points[:, None, 0] - markers[None, singular, 0],
+                    points[:, None, 1] - markers[None, singular, 1])
+    i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+    if not gaps[i, j] < max(problem.keep_out, problem.law.delta_min):
+        return None
+    row = int(np.flatnonzero(singular)[j])
+    # the rows of one marker are consecutive and no two markers coincide
+    owner = np.cumsum(np.r_[True, np.any(np.diff(markers, axis=0) != 0.0, axis=1)])
+    return MarkerInReach(float(gaps[i, j]), row, int(owner[row]), float(s[i]))
+
+
 def _singularity(problem: PlanningProblem, state: LoopState) -> str:
     """The likely cause of a non-finite prediction along the remaining plan, in words: a
     marker whose model is singular there within ``keep_out`` of the path, else the path's
     speed |gamma'(s)| falling below delta_min (eqs. 15-16: the flat outputs' heading and the
     wheel speeds are undefined where gamma' = 0), else a jump of the last update (an explicit
     step of the regularity task, -K_2 U, overshoots when U is large), else unknown."""
+    near = _marker_in_reach(problem, state)
+    if near is not None:
+        return (f"the plan passes {near.gap:.3f} m from marker {near.marker}, whose "
+                f"measurement is singular there, near s = {near.s:.3f}")
     s = np.linspace(state.s, 1.0, DIAGNOSIS_SAMPLES)
-    points = bspline.evaluate(state.ctrl, problem.knots, problem.degree, s)
-    markers = problem.markers
-    singular = sensors.singular_mask(problem.information.models)
-    if singular.any():
-        gaps = np.hypot(points[:, None, 0] - markers[None, singular, 0],
-                        points[:, None, 1] - markers[None, singular, 1])
-        i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
-        if gaps[i, j] < max(problem.keep_out, problem.law.delta_min):
-            row = int(np.flatnonzero(singular)[j])
-            # the rows of one marker are consecutive and no two markers coincide
-            owner = np.cumsum(np.r_[True, np.any(np.diff(markers, axis=0) != 0.0, axis=1)])
-            return (f"the plan passes {gaps[i, j]:.3f} m from marker {owner[row]}, whose "
-                    f"measurement is singular there, near s = {s[i]:.3f}")
     speed = np.hypot(*bspline.evaluate(state.ctrl, problem.knots, problem.degree, s, 1).T)
     slowest = int(np.argmin(speed))
     if speed[slowest] < problem.law.delta_min:
@@ -296,12 +359,13 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     ``timeout``; other exceptions propagate (module docstring).
     """
     wall0 = time.perf_counter()
-    loop = Loop.of(config, planner)
+    loop = Loop.of(config, planner, true_landmarks(config, seed))
     problem = loop.problem
     rng_path, rng_act, rng_meas = streams(config.seed, seed)
-    log = RunLog(problem.markers.shape[0], problem.n_ctrl)
+    log = RunLog(problem.markers.shape[0], problem.n_ctrl, config.sensing.landmarks,
+                 loop.landmarks)
     straight, ctrl_random, initial_ctrl = _initial_guesses(loop, rng_path)
-    state = _initial_state(config, initial_ctrl, problem.markers.shape[0])
+    state = _initial_state(config, initial_ctrl, problem.markers.shape[0], loop.landmarks)
     status, reason = "ok", ""
     preplanned_ctrl = initial_ctrl.copy()  # replaced when pre-planning completes
     method, note, preplan_value, optimum = "", "", math.nan, None
@@ -326,7 +390,7 @@ def run(config: RunConfig, planner: str, seed: int) -> RunResult:
     replanning = timeseries["energy"] < (1.0 - FINAL_PLAN_FRACTION) * problem.energy_budget
     end = RunEnd(planner, seed, status, reason, state.t, state.energy_spent, state.q,
                  state.belief, state.P_cons, state.P_act,
-                 state.min_speed / config.planner.delta_min)
+                 state.min_speed / config.planner.delta_min, loop.landmarks)
     pre_end = PreplanEnd(method, note, preplan_value,
                          optimum.value if optimum else math.nan,
                          optimum.distinct if optimum else math.nan)
@@ -378,11 +442,18 @@ def _initial_guesses(
     return straight, ctrl_random, straight
 
 
-def _initial_state(config: RunConfig, ctrl: FloatArray, n_markers: int) -> LoopState:
-    """The loop at t0: the true state, the belief (q_hat0, P0) in all three covariances, the
-    initial guess ``ctrl`` (N, 2, copied)."""
-    q_hat0 = np.asarray(config.initial.estimate, dtype=float)
-    P0 = np.diag(np.asarray(config.initial.covariance, dtype=float))
+def _initial_state(config: RunConfig, ctrl: FloatArray, n_markers: int,
+                   landmarks: FloatArray) -> LoopState:
+    """The loop at t0: the true pose, the belief (q_hat0, P0) in all three covariances, the
+    initial guess ``ctrl`` (N, 2, copied). With k estimated markers (``landmarks`` (k, 2), their
+    truth) the belief is over n = 3 + 2k states: each landmark at its nominal position with its
+    prior variance on each coordinate, P0 = blockdiag(diag(covariance), prior_j I_2)."""
+    sensing = config.sensing
+    nominal = _nominal_landmarks(config)
+    q_hat0 = np.concatenate([np.asarray(config.initial.estimate, dtype=float), nominal.ravel()])
+    priors = [sensing.prior[i] for i in sensing.landmarks for _ in range(2)]
+    assert len(priors) == 2 * landmarks.shape[0]  # the truth has one row per landmark
+    P0 = np.diag(np.asarray([*config.initial.covariance, *priors], dtype=float))
     return LoopState(
         t=0.0, s=0.0, k=0, q=np.asarray(config.initial.state, dtype=float),
         belief=Belief(q_hat0.copy(), P0.copy()), P_cons=P0.copy(), P_act=P0.copy(),
@@ -436,8 +507,8 @@ def _preplan(
     if not loop.config.planner.replan and not loop.planner.has_measure:
         # without re-planning, a planner without a measure follows its guess as drawn
         return Advance(state), Preplan(0, False, state.ctrl[None], np.empty(0),
-                                       np.empty((0, 3, 3)), np.zeros(3), method="none")
-    pre = preplan(problem, loop.planner, state.ctrl, state.belief.mean, info, straight)
+                                       np.empty((0, *info.shape)), np.zeros(3), method="none")
+    pre = preplan(problem, loop.planner, state.ctrl, state.belief.mean[:3], info, straight)
     log.planner_seconds += time.perf_counter() - tic
     log.updates += pre.done + int(pre.diverged)
     energy_left = problem.energy_budget - state.energy_spent
@@ -468,6 +539,6 @@ def _optimum(
     rng = stream(config.seed, seed, PURPOSE_OPTIMUM)
     paths = starts(config, problem, straight, ctrl_random, rng, count)
     optimum = offline_optimum(
-        problem, planner, state0.belief.mean, info, paths, preplanned, objective.value
+        problem, planner, state0.belief.mean[:3], info, paths, preplanned, objective.value
     )
     return objective.value, optimum

@@ -233,6 +233,43 @@ class StepResult(NamedTuple):
 
 
 @jit
+def flat_inputs(
+    ctrl: FloatArray, spec: StepSpec, s: float, xi_w: FloatArray, xi_z: FloatArray
+) -> tuple[bool, float, FloatArray, float, float, float, FloatArray, FloatArray, FloatArray]:
+    """Items 1-2 of the module docstring and the step's noise: (ok, |gamma'(s)|, u (2,), h,
+    ds, sqrt(h), w = chol(V) xi_w (2,), nu = chol(R) xi_z / sqrt(h) (m,), R / h (m, m)); ok is
+    false (and the rest zero) on a singular path."""
+    knots, degree, speed, dt, T_inv = spec.knots, spec.degree, spec.speed, spec.dt, spec.T_inv
+    m = spec.markers.shape[0]
+    dx, dy, ddx, ddy = _path_derivatives(ctrl, knots, degree, s)
+    speed_s = math.hypot(dx, dy)
+    u = np.zeros(2)
+    if not speed_s > SPEED_FLOOR:
+        return False, speed_s, u, 0.0, 0.0, 0.0, np.zeros(2), np.zeros(m), np.zeros((m, m))
+    kappa = (dx * ddy - dy * ddx) / speed_s**3
+    u[0] = T_inv[0, 0] * speed + T_inv[0, 1] * speed * kappa
+    u[1] = T_inv[1, 0] * speed + T_inv[1, 1] * speed * kappa
+    # timing law, midpoint rule; the last step is shortened to end at s = 1
+    s_mid = min(1.0, s + 0.5 * dt * speed / speed_s)
+    mx, my, _, _ = _path_derivatives(ctrl, knots, degree, s_mid)
+    speed_mid = math.hypot(mx, my)
+    ds = dt * speed / speed_mid
+    h = dt
+    if s + ds >= 1.0:
+        h = (1.0 - s) * speed_mid / speed
+        ds = 1.0 - s
+    root_h = math.sqrt(h)
+    w = _mv(spec.V_chol, xi_w)
+    nu = _mv(spec.R_chol, xi_z)
+    R_step = np.empty((m, m))
+    for i in range(m):
+        nu[i] /= root_h
+        for j in range(m):
+            R_step[i, j] = spec.R[i, j] / h
+    return True, speed_s, u, h, ds, root_h, w, nu, R_step
+
+
+@jit
 def step(
     ctrl: FloatArray, spec: StepSpec, state: StepState, xi_w: FloatArray, xi_z: FloatArray
 ) -> StepResult:
@@ -248,37 +285,14 @@ def step(
     A :class:`StepResult`. With a status other than ``OK`` the step stopped where it found the
     problem and its ``state`` is the input (``NOT_FINITE``: the outputs).
     """
-    knots, degree, speed, dt = spec.knots, spec.degree, spec.speed, spec.dt
-    T, T_inv, M, markers, models = spec.T, spec.T_inv, spec.M, spec.markers, spec.models
-    R, R_chol, V, V_chol, V_filter = spec.R, spec.R_chol, spec.V, spec.V_chol, spec.V_filter
+    T, M, markers, models = spec.T, spec.M, spec.markers, spec.models
+    V, V_filter = spec.V, spec.V_filter
     s, q_true, mean, P, P_cons, P_act = state
     m = markers.shape[0]
-    dx, dy, ddx, ddy = _path_derivatives(ctrl, knots, degree, s)
-    speed_s = math.hypot(dx, dy)
-    u = np.zeros(2)
     z = np.full(m, np.nan)
-    if not speed_s > SPEED_FLOOR:
+    ok, speed_s, u, h, ds, root_h, w, nu, R_step = flat_inputs(ctrl, spec, s, xi_w, xi_z)
+    if not ok:
         return StepResult(SINGULAR_PATH, 0.0, speed_s, 0.0, u, z, state)
-    kappa = (dx * ddy - dy * ddx) / speed_s**3
-    u[0] = T_inv[0, 0] * speed + T_inv[0, 1] * speed * kappa
-    u[1] = T_inv[1, 0] * speed + T_inv[1, 1] * speed * kappa
-    # timing law, midpoint rule; the last step is shortened to end at s = 1
-    s_mid = min(1.0, s + 0.5 * dt * speed / speed_s)
-    mx, my, _, _ = _path_derivatives(ctrl, knots, degree, s_mid)
-    speed_mid = math.hypot(mx, my)
-    ds = dt * speed / speed_mid
-    h = dt
-    if s + ds >= 1.0:
-        h = (1.0 - s) * speed_mid / speed
-        ds = 1.0 - s
-    root_h = math.sqrt(h)
-    w = _mv(V_chol, xi_w)
-    nu = _mv(R_chol, xi_z)
-    R_step = np.empty((m, m))
-    for i in range(m):
-        nu[i] /= root_h
-        for j in range(m):
-            R_step[i, j] = R[i, j] / h
     # the true robot
     uw = np.empty(2)
     for i in range(2):

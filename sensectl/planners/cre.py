@@ -9,6 +9,7 @@ import numpy as np
 
 from sensectl.config import PlannerConfig
 from sensectl.core import kernels
+from sensectl.core.kernels.riccati_n import cre_cost_grad_n
 from sensectl.core.types import FloatArray
 from sensectl.planners.base import Measuring, Objective
 from sensectl.planners.problem import PlanningProblem
@@ -25,12 +26,19 @@ class CREPlanner(Measuring):
     def objective(
         self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
     ) -> Objective:
-        zero = np.zeros((3, 3))
+        zero = np.zeros(info.shape)
         start, add = (info, zero) if problem.cfg.prediction == "propagated" else (zero, info)
-        value, grad, matrix = kernels.cre_cost_grad(
-            np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t), start, add,
-            self.prediction_spec(problem),
-        )
+        if problem.packed.state is None:
+            value, grad, matrix = kernels.cre_cost_grad(
+                np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t), start, add,
+                self.prediction_spec(problem),
+            )
+        else:  # the augmented state: the criterion of the objective's block
+            value, grad, matrix = cre_cost_grad_n(
+                np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t),
+                np.ascontiguousarray(start), np.ascontiguousarray(add),
+                self.prediction_spec(problem), problem.packed.state,
+            )
         return Objective(float(value), grad, matrix)
 
     def prediction_spec(self, problem: PlanningProblem) -> tuple[Any, ...]:

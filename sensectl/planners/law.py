@@ -42,23 +42,30 @@ def law_step(
     q_hat: FloatArray,
     info: FloatArray,
     energy_spent: float,
+    measure: bool = True,
 ) -> LawStep:
     """Advance the control points by one planner period under the prioritised law.
 
-    Task 4's measure comes from ``planner.objective``; everything else is one compiled call,
+    ``q_hat`` is the filter's estimate: the pose (3,), or the augmented state's (n,), whose
+    estimated markers the measure sees at their estimates (:meth:`PlanningProblem.at`); ``info``
+    its information (n, n). Task 4's measure comes from ``planner.objective``; everything else
+    is one compiled call,
     :func:`sensectl.core.kernels.law`: tasks 1-3 (coherency, regularity while U > 0 -- with the
     keep-out barrier around range/bearing markers added to U --, energy) composed by strict
     priority, plus the ascent of log J in their null space, capped at
-    ``step_cap`` times the fraction of the energy budget left. Equal up to rounding to composing
+    ``step_cap`` times the fraction of the energy budget left; with ``measure`` false, without
+    task 4 (the update the loop makes when an estimated marker's estimate moved onto the plan).
+    Equal up to rounding to composing
     ``tasks.coherency``/``regularity``/``keep_out``/``energy`` with ``tasks.prioritized_velocity``
     (``tests/unit/test_kernels.py`` checks it).
     """
-    objective = planner.objective(problem, ctrl, s_t, info)
+    problem = problem.at(q_hat)
+    objective = planner.objective(problem, ctrl, s_t, info) if measure else None
     new_ctrl, o1, U, o3, kept_coherency, kept_regularity, kept_energy = kernels.law(
         np.ascontiguousarray(ctrl, dtype=np.float64),
         problem.packed.spline,
         float(s_t),
-        np.ascontiguousarray(q_hat, dtype=np.float64),
+        np.ascontiguousarray(q_hat[:3], dtype=np.float64),
         float(problem.energy_budget - energy_spent),
         problem.packed.law,
         *ascent(objective, 2 * problem.n_ctrl),

@@ -7,6 +7,7 @@ import numpy as np
 
 from sensectl.config import PlannerConfig
 from sensectl.core import kernels
+from sensectl.core.kernels.gramian_n import og_cost_grad_n
 from sensectl.core.types import FloatArray
 from sensectl.planners.base import Measuring, Objective
 from sensectl.planners.problem import PlanningProblem
@@ -23,8 +24,14 @@ class OGPlanner(Measuring):
     def objective(
         self, problem: PlanningProblem, ctrl: FloatArray, s_t: float, info: FloatArray
     ) -> Objective:
-        value, grad, matrix = kernels.og_cost_grad(
-            np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t), info,
-            problem.packed.information,
-        )
+        if problem.packed.state is None:
+            value, grad, matrix = kernels.og_cost_grad(
+                np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t), info,
+                problem.packed.information,
+            )
+        else:  # the augmented state: the criterion of the objective's block
+            value, grad, matrix = og_cost_grad_n(
+                np.ascontiguousarray(ctrl), problem.packed.spline, float(s_t),
+                np.ascontiguousarray(info), problem.packed.information, problem.packed.state,
+            )
         return Objective(float(value), grad, matrix)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -10,6 +10,8 @@ from numpy.typing import NDArray
 
 from sensectl.config import PlannerConfig, RunConfig
 from sensectl.core import bspline, kernels, sensors, unicycle
+from sensectl.core.kernels.state import StateSpec, row_slots
+from sensectl.core.kernels.state import state_size as kernels_state_size
 from sensectl.core.types import FloatArray
 
 IntArray = NDArray[np.int64]
@@ -25,7 +27,9 @@ class ProblemData:
     [m] the radius around markers singular at their position that the pre-planner's constraint
     and the law's keep-out barrier (``LawSettings.avoid``) keep; V (2, 2) the actuation-noise
     intensity; T (2, 2) the wheel matrix; M (2, 2) the energy weight; speed v [m/s];
-    energy_budget E_bar.
+    energy_budget E_bar; slots (m,) each row's landmark slot (-1 a known marker; None: no
+    marker is estimated, n = 3) and block, the states the measure makes certain
+    (:func:`objective_block`; None: the pose's).
     """
 
     markers: FloatArray
@@ -37,6 +41,15 @@ class ProblemData:
     energy_budget: float
     models: IntArray | None = None
     keep_out: float = 0.0
+    slots: IntArray | None = None
+    block: IntArray | None = None
+
+
+def objective_block(objective: str, n: int) -> IntArray:
+    """The sorted state indices of the block an objective measures: the pose (0, 1, 2) for
+    "robot", the landmarks (3 .. n - 1) for "landmarks", all n for "full"."""
+    first, stop = {"robot": (0, 3), "landmarks": (3, n), "full": (0, n)}[objective]
+    return np.arange(first, stop, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -59,6 +72,32 @@ class PlanningProblem:
     cfg: PlannerConfig
     packed: PackedSpecs
     keep_out: float = 0.0  # [m] pre-planning and the law keep paths this far from range/bearing
+    # the augmented state's spec (estimated markers' slots, the measured block), None: n = 3
+    state: StateSpec | None = None
+
+    @property
+    def n(self) -> int:
+        """The state's dimension: 3 + 2 (estimated markers)."""
+        return 3 if self.state is None else kernels_state_size(self.state.slots)
+
+    def at(self, mean: FloatArray) -> PlanningProblem:
+        """This problem with each estimated marker's row at its current estimate ``mean`` (n,)
+        (mean[3 + 2j : 5 + 2j] for slot j): the markers the measures see along the run, and the
+        keep-out barrier around them. The problem itself without estimated markers."""
+        if self.state is None:
+            return self
+        slots = self.state.slots
+        markers = self.markers.copy()
+        for row, slot in enumerate(slots.tolist()):
+            if slot >= 0:
+                markers[row] = mean[3 + 2 * slot : 5 + 2 * slot]
+        information = self.information._replace(markers=markers)
+        law = self.law
+        if self.keep_out > 0.0:
+            law = law._replace(avoid=sensors.singular_markers(markers, information.models))
+        return replace(self, information=information, law=law,
+                       packed=PackedSpecs(self.packed.spline, tuple(information), tuple(law),
+                                          self.packed.state))
 
     @property
     def knots(self) -> FloatArray:
@@ -112,6 +151,8 @@ class PlanningProblem:
         r = config.robot.wheel_radius
         weights = {"weights": path.energy_weight, "rim": (r * r, r * r), "wheel": (1.0, 1.0)}
         row_codes, owner = sensors.expand(config.sensing.models)  # a row per measurement
+        landmarks = np.asarray(config.sensing.landmarks, dtype=np.int64)
+        slots = row_slots(owner, landmarks) if landmarks.size else None
         noise = np.concatenate([np.atleast_1d(np.asarray(v, dtype=float))
                                 for v in config.sensing.measurement_noise])
         data = ProblemData(
@@ -124,6 +165,9 @@ class PlanningProblem:
             M=np.diag(np.asarray(weights[path.energy_units], dtype=float)),
             speed=float(config.robot.speed),
             energy_budget=float(path.energy),
+            slots=slots,
+            block=(None if slots is None else objective_block(
+                config.planner.objective, 3 + 2 * landmarks.size)),
         )
         return PlanningProblem.assemble(data, n_ctrl=path.control_points, degree=path.degree,
                                         cfg=config.planner)
@@ -132,7 +176,9 @@ class PlanningProblem:
         """The matrices this problem was assembled from (to assemble a variant of it)."""
         return ProblemData(markers=self.markers, models=self.information.models,
                            keep_out=self.keep_out, R=self.R, V=self.V, T=self.T, M=self.M,
-                           speed=self.speed, energy_budget=self.energy_budget)
+                           speed=self.speed, energy_budget=self.energy_budget,
+                           slots=None if self.state is None else self.state.slots,
+                           block=None if self.state is None else self.state.block)
 
     @staticmethod
     def assemble(data: ProblemData, *, n_ctrl: int, degree: int,
@@ -166,6 +212,11 @@ class PlanningProblem:
                    if keep_out > 0.0 else np.zeros((0, 2))),
             **{name: float(getattr(cfg, name)) for name in _LAW_PLANNER_FIELDS},
         )
+        state = (None if data.slots is None else StateSpec(
+            np.ascontiguousarray(data.slots, dtype=np.int64),
+            np.ascontiguousarray(data.block if data.block is not None
+                                 else objective_block("robot", 3),
+                                 dtype=np.int64)))
         return PlanningProblem(
             spline=spline,
             information=information,
@@ -177,7 +228,9 @@ class PlanningProblem:
             nodes_per_span=nodes_per_span,
             cfg=cfg,
             keep_out=keep_out,
-            packed=PackedSpecs(tuple(spline), tuple(information), tuple(law)),
+            packed=PackedSpecs(tuple(spline), tuple(information), tuple(law),
+                               None if state is None else tuple(state)),
+            state=state,
         )
 
 
@@ -188,6 +241,7 @@ class PackedSpecs:
     spline: tuple[Any, ...]
     information: tuple[Any, ...]
     law: tuple[Any, ...]
+    state: tuple[Any, ...] | None = None
 
 
 #: Fields of :class:`~sensectl.core.kernels.LawSettings` taken by name from PlannerConfig.

@@ -33,7 +33,7 @@ def preplan(
     straight: FloatArray | None = None,
 ) -> Preplan:
     """The run's pre-plan from the initial guess ``ctrl`` (N, 2), belief (q_hat (3,),
-    info = P0^{-1} (3, 3)), by the pre-planner the configuration names. ``straight`` (N, 2) is
+    info = P0^{-1} (n, n)), by the pre-planner the configuration names. ``straight`` (N, 2) is
     the straight guess, the NLP's second start when it differs from ``ctrl`` (see :mod:`.nlp`)."""
     cfg = problem.cfg
     if cfg.preplan == "nlp" and planner.has_measure:

@@ -35,7 +35,7 @@ def law_preplan(
     n_ctrl = problem.n_ctrl
     ctrls = np.empty((iterations + 1, n_ctrl, 2))
     values = np.full(iterations, np.nan)
-    matrices = np.full((iterations, 3, 3), np.nan)
+    matrices = np.full((iterations, *info.shape), np.nan)
     o1 = np.zeros(3)
     current = np.ascontiguousarray(ctrl, dtype=np.float64)
     ctrls[0] = current

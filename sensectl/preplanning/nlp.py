@@ -85,7 +85,7 @@ class PreplanningNLP:
     problem: PlanningProblem
     planner: Planner
     q_hat: FloatArray  # (3,) q_hat(t0)
-    info: FloatArray  # (3, 3) P0^{-1}
+    info: FloatArray  # (n, n) P0^{-1} (n = 3 + 2 estimated markers)
     regularity_samples: int
     keep_out: float = 0.0  # [m] radius around markers whose measurement is singular there
     _D0: FloatArray = field(init=False, repr=False)  # (samples, N): gamma(s_i) = D0 x_c
@@ -117,7 +117,7 @@ class PreplanningNLP:
         cls, problem: PlanningProblem, planner: Planner, q_hat: FloatArray, info: FloatArray
     ) -> PreplanningNLP:
         """The run's NLP as the configuration sets it up (``[planner] nlp_regularity_samples``,
-        ``[markers] keep_out``), for the belief (q_hat (3,), info = P0^{-1} (3, 3))."""
+        ``[markers] keep_out``), for the belief (q_hat (3,), the pose; info = P0^{-1} (n, n))."""
         return cls(problem, planner, np.asarray(q_hat, dtype=float), info,
                    problem.cfg.nlp_regularity_samples, problem.keep_out)
 
@@ -371,7 +371,7 @@ def nlp_preplan(
     result = max(good, key=lambda r: r.value)
     rows = result.iterates[:-1]
     values = np.full(len(rows), np.nan)
-    matrices = np.full((len(rows), 3, 3), np.nan)
+    matrices = np.full((len(rows), *info.shape), np.nan)
     for k, row in enumerate(rows):
         obj = nlp.objective_at(row)
         if obj is not None:

@@ -8,7 +8,8 @@ Two adapters, one per SDK, and the only modules of sensectl that import them:
 This package itself imports neither SDK at import time (``import rerun`` alone costs ~0.4 s):
 the adapters load on the first call of :func:`write_recordings` or :func:`view`. What both
 adapters draw from a :class:`~sensectl.runresult.RunResult` -- covariance ellipses, sampled
-splines, wrapped errors, timestamps, metadata -- is computed here, once, vectorised over steps.
+splines, wrapped errors, timestamps, metadata, the estimated landmarks (:func:`landmarks`) -- is
+computed here, once, vectorised over steps.
 
 Time is simulation time everywhere: Rerun's ``sim_time`` timeline and MCAP's ``log_time`` /
 ``publish_time`` are both ``round(t * 1e9)`` nanoseconds since the start of the run.
@@ -20,7 +21,8 @@ import io
 import tempfile
 import time
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,15 +31,22 @@ from scipy.interpolate import BSpline
 
 from sensectl import __version__
 from sensectl.core.types import FloatArray
+from sensectl.palette import LANDMARK_COLORS
 from sensectl.results import atomic_output
-from sensectl.runresult import RunResult
+from sensectl.runresult import RunResult, landmark_numbers
 
 __all__ = [
+    "LANDMARK_COLORS",
     "MCAP_NAME",
     "RRD_NAME",
+    "Landmarks",
     "RecordingError",
     "atomic_output",
     "covariance_ellipses",
+    "covariance_lambda_max",
+    "known_markers",
+    "landmark_numbers",
+    "landmarks",
     "map_ranges",
     "plan_control_points",
     "recording_id",
@@ -59,6 +68,7 @@ ELLIPSE_SIGMA = 3.0
 ELLIPSE_POINTS = 32
 #: Samples of one drawn spline on s in [0, 1].
 SPLINE_SAMPLES = 50
+
 
 
 class RecordingError(Exception):
@@ -197,6 +207,122 @@ def covariance_ellipses(
     out[..., 0] = x[:, None] + n_sigma * l11[:, None] * c
     out[..., 1] = y[:, None] + n_sigma * (l21[:, None] * c + l22[:, None] * s)
     return out
+
+
+def covariance_lambda_max(p_xx: FloatArray, p_xy: FloatArray, p_yy: FloatArray) -> FloatArray:
+    """The larger eigenvalue of each 2x2 covariance ``[[P_xx, P_xy], [P_xy, P_yy]]`` [m^2]
+    (closed form), same shape as the entries; NaN where an entry is."""
+    a, b, c = (np.asarray(v, dtype=np.float64) for v in (p_xx, p_xy, p_yy))
+    return np.asarray((a + c) / 2.0 + np.hypot((a - c) / 2.0, b), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Landmarks:
+    """The estimated markers of one run, ``k`` of them, over its ``n`` steps (read by
+    :func:`landmarks` from the ``marker_i_*`` columns of the time series).
+
+    Attributes
+    ----------
+    numbers : list of int, length k
+        1-based marker numbers (``i`` of ``marker_i_*``), increasing.
+    truth : ndarray, shape (k, 2)
+        True positions [m] (constant over the run; NaN when the run has no step).
+    estimate : ndarray, shape (n, k, 2)
+        The filter's estimates [m].
+    cov : ndarray, shape (n, k, 3)
+        The filter's covariance of each landmark: ``P_xx``, ``P_xy``, ``P_yy`` [m^2].
+    """
+
+    numbers: list[int]
+    truth: FloatArray
+    estimate: FloatArray
+    cov: FloatArray
+
+    def __len__(self) -> int:
+        return len(self.numbers)
+
+    @property
+    def labels(self) -> list[str]:
+        """``m<i>`` for each landmark: the marker's own label."""
+        return [f"m{i}" for i in self.numbers]
+
+    @property
+    def colors(self) -> list[tuple[int, int, int]]:
+        """Each landmark's colour (:data:`LANDMARK_COLORS`, in turn)."""
+        return [LANDMARK_COLORS[j % len(LANDMARK_COLORS)] for j in range(len(self))]
+
+    def error(self) -> FloatArray:
+        """``|estimate - truth|`` [m], shape (n, k)."""
+        return np.asarray(np.hypot(*np.moveaxis(self.estimate - self.truth[None], -1, 0)),
+                          dtype=np.float64)
+
+    def sigma_max(self) -> FloatArray:
+        """``sqrt(lambda_max(P))`` [m] of each landmark's covariance (the standard deviation
+        along its ellipse's major axis), shape (n, k)."""
+        lam = covariance_lambda_max(self.cov[..., 0], self.cov[..., 1], self.cov[..., 2])
+        return np.asarray(np.sqrt(np.clip(lam, 0.0, None)), dtype=np.float64)
+
+    def ellipses(self, rows: NDArray[np.integer] | slice = slice(None)) -> FloatArray:
+        """The closed 3-sigma ellipses (:func:`covariance_ellipses`) of every landmark at the
+        steps ``rows`` (default: every step), shape (len(rows), k, ELLIPSE_POINTS + 1, 2)."""
+        est, cov = self.estimate[rows], self.cov[rows]
+        rows_n, k = est.shape[:2]
+        flat = covariance_ellipses(est[..., 0].reshape(-1), est[..., 1].reshape(-1),
+                                   cov[..., 0].reshape(-1), cov[..., 1].reshape(-1),
+                                   cov[..., 2].reshape(-1))
+        return flat.reshape(rows_n, k, *flat.shape[1:])
+
+
+def known_markers(
+    markers: FloatArray, estimated: Iterable[int] = ()
+) -> tuple[FloatArray, list[str]]:
+    """The markers whose positions are known (not estimated) and their labels ``m<i>``.
+
+    Parameters
+    ----------
+    markers : ndarray, shape (m, 2)
+        Every marker's nominal position [m] (an estimated marker's is its prior mean, not where
+        it is: drawn as a landmark instead).
+    estimated : iterable of int
+        1-based numbers of the estimated markers (:attr:`Landmarks.numbers`).
+
+    Returns
+    -------
+    positions : ndarray, shape (m - k, 2)
+    labels : list of str, length m - k
+    """
+    markers = np.asarray(markers, dtype=np.float64).reshape(-1, 2)
+    skip = set(estimated)
+    keep = [i for i in range(len(markers)) if i + 1 not in skip]
+    return markers[keep], [f"m{i + 1}" for i in keep]
+
+
+def landmarks(timeseries: Mapping[str, FloatArray]) -> Landmarks:
+    """The estimated markers of a run's time series (``k = 0`` when it has none).
+
+    Parameters
+    ----------
+    timeseries : mapping of str to ndarray, each of shape (n,)
+        Holds ``marker_i_x``, ``marker_i_y``, ``marker_i_x_hat``, ``marker_i_y_hat``,
+        ``marker_i_P_xx``, ``marker_i_P_xy``, ``marker_i_P_yy`` for each estimated marker i.
+    """
+    numbers = landmark_numbers(timeseries)
+    n = len(timeseries["t"]) if "t" in timeseries else 0
+
+    def column(i: int, name: str) -> FloatArray:
+        return np.asarray(timeseries[f"marker_{i}_{name}"], dtype=np.float64).reshape(-1)
+
+    def stack(names: tuple[str, ...]) -> FloatArray:
+        per = [np.stack([column(i, name) for name in names], axis=-1) for i in numbers]
+        return np.stack(per, axis=1) if per else np.zeros((n, 0, len(names)))
+
+    truth = stack(("x", "y"))
+    return Landmarks(
+        numbers=list(numbers),
+        truth=truth[0] if len(truth) else np.full((len(numbers), 2), np.nan),
+        estimate=stack(("x_hat", "y_hat")),
+        cov=stack(("P_xx", "P_xy", "P_yy")),
+    )
 
 
 def plan_control_points(plan: Mapping[str, FloatArray], n_ctrl: int) -> FloatArray:

@@ -10,22 +10,31 @@ key changes and the recording is drawn again.
 
 Entity paths (``<planner>`` for each planner of the seed, in the scenario's order)
 --------------------------------------------------------------------------------
-``map/markers``                       Points2D, static
+``map/markers``                       Points2D, static: the known markers
+``map/landmarks/truth``               with estimated markers (active SLAM), static: a cross
+                                      (LineStrips2D) and a dot labelled ``m<i> (true)``
+                                      (Points2D) at each landmark's true position (the same for
+                                      every planner of a seed)
 ``map/<planner>/truth/trail``         LineStrips2D per shown step: true positions so far
 ``map/<planner>/truth/pose``          Arrows2D per shown step
 ``map/<planner>/estimate/pose``       Arrows2D per shown step (the EKF's estimate)
 ``map/<planner>/estimate/covariance`` LineStrips2D per shown step: 3-sigma position ellipse
 ``map/<planner>/plan/spline``         LineStrips2D per shown plan row: the planned path
 ``map/<planner>/paths/final``         LineStrips2D, static: the last plan
+``map/<planner>/landmarks/estimate``  with estimated markers, static: Points2D, the filter's
+                                      estimate of each landmark at the end of the run
+``map/<planner>/landmarks/covariance`` LineStrips2D, static: their closed 3-sigma ellipses then
 ``plots/info_lambda_min/<planner>``   Scalars per step: lambda_min of the consistent P^-1
 ``plots/position_error/<planner>``    Scalars per step: |p_hat - p| [m]
 ``plots/heading_error/<planner>``     Scalars per step: |theta_hat - theta| (wrapped) [rad]
 ``plots/energy/<planner>``            Scalars per step: energy spent; ``plots/energy/budget``
-``runs``                              TextDocument, static: one row per planner
+``runs``                              TextDocument, static: one row per planner (with
+                                      estimated markers, also their RMS error at the end)
 
 Every planner's entities take its colour (:mod:`sensectl.palette`), the same as in the report's
-figures. The map shows the runs at :data:`DISPLAY_PERIOD` (what a viewer shows smoothly; the
-plots keep every step) on the timelines ``sim_time`` and ``step``.
+figures; the landmarks' true positions take the markers' grey. The map shows the runs at
+:data:`DISPLAY_PERIOD` (what a viewer shows smoothly; the plots keep every step) on the
+timelines ``sim_time`` and ``step``.
 """
 
 from __future__ import annotations
@@ -61,9 +70,13 @@ from sensectl import __version__, palette, results
 from sensectl.core.types import FloatArray
 from sensectl.recording import (
     RRD_NAME,
+    Landmarks,
     RecordingError,
     atomic_output,
     covariance_ellipses,
+    known_markers,
+    landmark_numbers,
+    landmarks,
     map_ranges,
     plan_control_points,
     sample_splines,
@@ -71,6 +84,7 @@ from sensectl.recording import (
     wrap_angle,
 )
 from sensectl.recording.rerun import DamagedRecordingError, _rrd_problem, mirror_map
+from sensectl.runresult import LANDMARK_COLUMNS
 
 __all__ = [
     "DEFAULT_BIND",
@@ -102,7 +116,11 @@ TRAIL_VERTICES = 100
 #: Length [m] of the drawn heading arrows.
 ARROW_LENGTH = 0.5
 #: Bump when what is drawn changes: cached recordings of another format are drawn again.
-FORMAT = 1
+FORMAT = 2
+#: Half the length [m] of each arm of the cross drawn at a landmark's true position.
+LANDMARK_CROSS = 0.25
+#: Radii in UI points (pixels at 100 % scaling) instead of metres: a fixed size on screen.
+_UI_POINTS = rr.components.Radius.ui_points
 #: The address ``view --web`` serves on unless ``--bind`` names another: this machine only.
 DEFAULT_BIND = "127.0.0.1"
 
@@ -118,8 +136,9 @@ class ViewError(RecordingError):
 class PlannerRun:
     """One planner's run of the seed, as read from its folder.
 
-    ``timeseries``: columns of :data:`_TIMESERIES_COLUMNS`, each of shape (n,); ``ctrl``: the
-    plan rows' control points, shape (rows, N, 2), at times ``t_plan`` (rows,).
+    ``timeseries``: columns of :data:`_TIMESERIES_COLUMNS` and, with estimated markers, their
+    :data:`~sensectl.runresult.LANDMARK_COLUMNS`, each of shape (n,); ``ctrl``: the plan rows'
+    control points, shape (rows, N, 2), at times ``t_plan`` (rows,).
     """
 
     planner: str
@@ -149,6 +168,15 @@ class SeedRuns:
     def label(self) -> str:
         where = f" / {self.point}" if self.point else ""
         return f"{self.scenario}{where} / seed {self.seed}"
+
+    def landmarks(self) -> Landmarks:
+        """The estimated markers, from the first run that has them (their truth is the seed's:
+        the same for every planner); none (``k = 0``) without."""
+        for run in self.runs:
+            marks = landmarks(run.timeseries)
+            if len(marks):
+                return marks
+        return landmarks({"t": np.zeros(0)})
 
 
 # --- choosing the runs ------------------------------------------------------------------------
@@ -258,9 +286,12 @@ def load_seed(root: Path, seed: int, point: str | None = None) -> SeedRuns:
 def _read_run(folder: Path, n_ctrl: int) -> PlannerRun:
     import pyarrow.parquet as pq
 
-    ts_table = pq.read_table(folder / results.TIMESERIES, columns=list(_TIMESERIES_COLUMNS))
+    names = pq.read_schema(folder / results.TIMESERIES).names
+    extra = [c.format(i=i) for i in landmark_numbers(names) for c in LANDMARK_COLUMNS]
+    columns = [*_TIMESERIES_COLUMNS, *extra]
+    ts_table = pq.read_table(folder / results.TIMESERIES, columns=columns)
     ts = {name: np.asarray(ts_table.column(name).to_numpy(), dtype=np.float64)
-          for name in _TIMESERIES_COLUMNS}
+          for name in columns}
     ctrl_names = [f"ctrl_{axis}_{j + 1}" for axis in "xy" for j in range(n_ctrl)]
     columns = ["t", *ctrl_names, "energy_left"]
     if (folder / results.PLAN).exists():
@@ -410,10 +441,20 @@ def _log(rec: rr.RecordingStream, runs: SeedRuns) -> None:
         planners=",".join(r.planner for r in runs.runs), version=__version__))
     # Rerun's 2D views draw y downwards (image coordinates): each part of the map is mirrored
     # so that y points up, as in the report's figures (the hovered values stay the true ones).
-    mirror_map(rec, ("map/markers", *(f"map/{run.planner}" for run in runs.runs)))
+    marks = runs.landmarks()
+    mirror_map(rec, ("map/markers", *(["map/landmarks"] if len(marks) else []),
+                     *(f"map/{run.planner}" for run in runs.runs)))
+    known, labels = known_markers(runs.markers, marks.numbers)
     rec.log("map/markers", rr.Points2D(
-        runs.markers, radii=0.15, colors=palette.RECORDING_MARKER,
-        labels=[f"m{i + 1}" for i in range(len(runs.markers))]), static=True)
+        known, radii=0.15, colors=palette.RECORDING_MARKER, labels=labels), static=True)
+    if len(marks):
+        arms = LANDMARK_CROSS * np.array([[[-1.0, -1.0], [1.0, 1.0]], [[-1.0, 1.0], [1.0, -1.0]]])
+        rec.log("map/landmarks/truth",
+                rr.LineStrips2D([truth + arm for truth in marks.truth for arm in arms],
+                                radii=_UI_POINTS(1.25), colors=palette.RECORDING_MARKER),
+                rr.Points2D(marks.truth, radii=_UI_POINTS(2.5), colors=palette.RECORDING_MARKER,
+                            labels=[f"{label} (true)" for label in marks.labels]),
+                static=True)
     rec.log("runs", rr.TextDocument(_runs_table(runs), media_type=rr.MediaType.MARKDOWN),
             static=True)
     longest = max(len(r.timeseries["t"]) for r in runs.runs)
@@ -480,6 +521,8 @@ def _log_planner(rec: rr.RecordingStream, run: PlannerRun, degree: int) -> None:
             [sample_splines(knots, degree, run.ctrl[-1])], radii=0.008, colors=(*color, 110),
             labels=f"{name}: last plan", show_labels=False), static=True)
 
+    _log_final_landmarks(rec, run, color)
+
     err_pos = np.hypot(ts["x_hat"] - ts["x"], ts["y_hat"] - ts["y"])
     err_theta = np.abs(wrap_angle(ts["theta_hat"] - ts["theta"]))
     for entity, values in (
@@ -493,6 +536,25 @@ def _log_planner(rec: rr.RecordingStream, run: PlannerRun, degree: int) -> None:
         rec.log(entity, rr.SeriesLines(names=name, colors=color, widths=1.5), static=True)
 
 
+def _log_final_landmarks(rec: rr.RecordingStream, run: PlannerRun,
+                         color: tuple[int, int, int]) -> None:
+    """The planner's estimate of each landmark at the end of its run and its 3-sigma ellipse
+    (static, in its colour, as its last plan); nothing without estimated markers or steps."""
+    marks = landmarks(run.timeseries)
+    if not len(marks) or not len(run.timeseries["t"]):
+        return
+    where, name = f"map/{run.planner}/landmarks", run.planner
+    rec.log(f"{where}/estimate", rr.Points2D(
+        marks.estimate[-1], radii=_UI_POINTS(3.5), colors=color,
+        labels=[f"{name}: {label} estimate" for label in marks.labels], show_labels=False),
+        static=True)
+    ellipses = marks.ellipses(slice(-1, None))[0]  # (k, ELLIPSE_POINTS + 1, 2)
+    rec.log(f"{where}/covariance", rr.LineStrips2D(
+        list(ellipses), radii=_UI_POINTS(1.0), colors=(*color, 220),
+        labels=[f"{name}: {label} 3σ at the end" for label in marks.labels],
+        show_labels=False), static=True)
+
+
 def _knots(n_ctrl: int, degree: int) -> FloatArray:
     """The clamped uniform knots of the path (the simulation's, ``core.bspline``)."""
     from sensectl.core.bspline import clamped_uniform_knots
@@ -501,25 +563,40 @@ def _knots(n_ctrl: int, degree: int) -> FloatArray:
 
 
 def _runs_table(runs: SeedRuns) -> str:
-    rows = ["| planner | status | λmin(P⁻¹)(t_f) | position error [m] | energy |",
-            "|---|---|---|---|---|"]
+    """One row per planner; with estimated markers also the landmarks' RMS error at the end
+    (the summary's ``landmark_err_rms``)."""
+    slam = len(runs.landmarks()) > 0
+    rows = ["| planner | status | λmin(P⁻¹)(t_f) | position error [m] | energy |"
+            + (" landmark error, RMS [m] |" if slam else ""),
+            "|---|---|---|---|---|" + ("---|" if slam else "")]
     for run in runs.runs:
         s = run.summary
         err = math.hypot(float(s.get("err_x", math.nan)), float(s.get("err_y", math.nan)))
         rows.append(f"| {run.planner} | {s.get('status', '')} | "
                     f"{float(s.get('info_lambda_min', math.nan)):.4g} | {err:.3g} | "
-                    f"{float(s.get('energy', math.nan)):.4g} |")
+                    f"{float(s.get('energy', math.nan)):.4g} |"
+                    + (f" {_number(s.get('landmark_err_rms')):.3g} |" if slam else ""))
     return f"**{runs.label}**\n\n" + "\n".join(rows) + "\n"
+
+
+def _number(value: Any) -> float:
+    """A summary value as a float (NaN when missing or not a number)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def _bounds(runs: SeedRuns) -> tuple[tuple[float, float], tuple[float, float]]:
     """The map's ranges (:func:`~sensectl.recording.map_ranges`, y mirrored) covering the
-    markers, every trajectory and every plan."""
-    pts = [runs.markers]
+    markers, every trajectory and every plan, the landmarks' true positions and every
+    planner's final estimates."""
+    pts = [runs.markers, runs.landmarks().truth]
     for run in runs.runs:
         pts.append(np.column_stack([run.timeseries["x"], run.timeseries["y"]]))
         if len(run.ctrl):
             pts += [run.ctrl[0], run.ctrl[-1]]
+        pts.append(landmarks(run.timeseries).estimate[-1:])
     return map_ranges(pts)
 
 

@@ -17,18 +17,26 @@ The frames: every step for ``/metrics``; at ~``SCENE_RATE`` Hz of simulation tim
                      ``filter_info_lambda_min``, ``filter_info_lambda_max`` (the filter's own,
                      only when they differ from the consistent ones at some step: OG's filter
                      ignores V; the schema is built per run), ``err_x``, ``err_y``,
-                     ``err_theta`` (estimate - truth, angle wrapped), ``energy`` (spent)
+                     ``err_theta`` (estimate - truth, angle wrapped), ``energy`` (spent);
+                     with estimated markers (active SLAM), for each (``i`` its 1-based
+                     number): ``marker_i_err`` (|l_hat - l| [m]) and ``marker_i_sigma_max``
+                     (sqrt(lambda_max) of its P [m]: its ellipse's semi-major axis / 3)
 ``/planner``         ``sensectl.Planner``, each frame: the plan row drawn in ``/scene`` (the
                      latest at or before the frame; pre-planning rows all sit at t0, their last
                      is drawn there): ``row`` (its index in ``plan.parquet``, -1 if none yet),
                      ``t``, ``pred_lambda_min``, ``pred_lambda_max``, ``cost`` (NaN for random),
                      and ``energy_budget`` (constant: plotted against ``/metrics.energy``)
 ``/map``             ``foxglove.SceneUpdate``, once at t0, entities that never expire:
-                     ``markers`` (spheres + labels), ``path/initial``, ``path/preplanned``,
-                     ``path/final``, ``trajectory/truth`` and ``trajectory/estimate`` (every step)
+                     ``markers`` (spheres + labels: the known markers), ``path/initial``,
+                     ``path/preplanned``, ``path/final``, ``trajectory/truth`` and
+                     ``trajectory/estimate`` (every step); with estimated markers also
+                     ``landmarks/truth`` (a cross, ``LINE_LIST``, and a label ``m<i> (true)``
+                     at each true position)
 ``/scene``           ``foxglove.SceneUpdate``, each frame: ``estimate/covariance`` (closed
                      3-sigma ellipse, ``ELLIPSE_POINTS``), ``plan/spline`` (the planned path,
-                     ``SPLINE_SAMPLES``), ``plan/control_points`` (spheres + control polygon)
+                     ``SPLINE_SAMPLES``), ``plan/control_points`` (spheres + control polygon);
+                     with estimated markers also ``landmarks/estimate`` (a sphere at each
+                     estimate) and ``landmarks/covariance`` (each one's closed 3-sigma ellipse)
 ``/tf``              ``foxglove.FrameTransforms``, each frame: frames ``robot`` (truth) and
                      ``robot_estimate`` in ``world`` (for the 3D panel's follow mode and axes)
 
@@ -43,7 +51,11 @@ splines) is rounded to float32 (:func:`drawn`), the precision Foxglove's rendere
 
 Colours (:mod:`sensectl.palette`): the planner's own colour for its paths, planned spline and
 control points; neutral and gold roles for truth, estimate and markers (legible on a dark and a
-light background).
+light background); each estimated landmark its own
+(:data:`~sensectl.palette.LANDMARK_COLORS`, as in the Rerun file).
+
+A run without estimated markers has exactly the topics, entities and fields above without the
+landmarks' (the ``/metrics`` schema is built per run).
 
 A metadata record named ``sensectl`` holds scenario, planner, seed, status, version (and any
 other key the caller passes, e.g. a sweep point's parameters).
@@ -90,8 +102,11 @@ from numpy.typing import NDArray
 from sensectl import palette
 from sensectl.core.types import FloatArray
 from sensectl.recording import (
+    Landmarks,
     atomic_output,
     covariance_ellipses,
+    known_markers,
+    landmarks,
     plan_control_points,
     recording_metadata,
     sample_splines,
@@ -133,6 +148,8 @@ _ESTIMATE_FAINT = _color(palette.RECORDING_ESTIMATE, 0.6)
 _COVARIANCE = _color(palette.RECORDING_ESTIMATE, 0.8)
 _MARKER = _color(palette.RECORDING_MARKER)
 _GREY = _color(palette.RECORDING_GREY, 0.7)
+#: Half the length [m] of each arm of the cross drawn at a landmark's true position.
+LANDMARK_CROSS = 0.25
 
 
 def _plan_colors(result: RunResult) -> tuple[Color, Color]:
@@ -300,6 +317,10 @@ def _metrics(result: RunResult) -> dict[str, NDArray[Any]]:
     out["err_y"] = np.asarray(ts["y_hat"] - ts["y"], dtype=np.float64)
     out["err_theta"] = wrap_angle(ts["theta_hat"] - ts["theta"])
     out["energy"] = np.asarray(ts["energy"], dtype=np.float64)
+    marks = landmarks(ts)
+    for j, (err, sigma) in enumerate(zip(marks.error().T, marks.sigma_max().T, strict=True)):
+        out[f"marker_{marks.numbers[j]}_err"] = err
+        out[f"marker_{marks.numbers[j]}_sigma_max"] = sigma
     return out
 
 
@@ -344,9 +365,10 @@ def _write_static_map(out: _Stream, result: RunResult, t0_ns: int) -> None:
     ts = result.timeseries
     stamp_s, stamp_n = divmod(t0_ns, 1_000_000_000)
     entities = []
-    markers = np.asarray(result.markers, dtype=np.float64).reshape(-1, 2)
+    marks = landmarks(ts)
+    markers, labels = known_markers(result.markers, marks.numbers)
     marker_entity = SceneEntity(frame_id=FRAME, id="markers")
-    for i, (mx, my) in enumerate(markers.tolist()):
+    for label, (mx, my) in zip(labels, markers.tolist(), strict=True):
         marker_entity.spheres.append(
             SpherePrimitive(pose=_pose(mx, my), size=Vector3(x=0.3, y=0.3, z=0.3), color=_MARKER)
         )
@@ -357,10 +379,12 @@ def _write_static_map(out: _Stream, result: RunResult, t0_ns: int) -> None:
                 font_size=14.0,
                 scale_invariant=True,
                 color=_MARKER,
-                text=f"m{i + 1}",
+                text=label,
             )
         )
     entities.append(marker_entity)
+    if len(marks):
+        entities.append(_landmarks_truth(marks))
     plan_color, plan_faint = _plan_colors(result)
     for name, ctrl, color in (
         ("path/initial", result.initial_ctrl, _GREY),
@@ -383,6 +407,22 @@ def _write_static_map(out: _Stream, result: RunResult, t0_ns: int) -> None:
     out.add(out.protobuf("/map", SceneUpdate), t0_ns, update.SerializeToString())
 
 
+def _landmarks_truth(marks: Landmarks) -> SceneEntity:
+    """``landmarks/truth``: at each landmark's true position a cross (a ``LINE_LIST`` of two
+    segments, ``LANDMARK_CROSS``) and its label, in its colour."""
+    entity = SceneEntity(frame_id=FRAME, id="landmarks/truth")
+    arms = LANDMARK_CROSS * np.array([[-1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [1.0, -1.0]])
+    for label, rgb, (lx, ly) in zip(marks.labels, marks.colors, marks.truth.tolist(),
+                                    strict=True):
+        line = _add_line(entity, _color(rgb), 0.04, np.array([lx, ly]) + arms)
+        line.type = LinePrimitive.LINE_LIST
+        entity.texts.append(
+            TextPrimitive(pose=_pose(lx, ly + 0.35), billboard=True, font_size=14.0,
+                          scale_invariant=True, color=_color(rgb), text=f"{label} (true)")
+        )
+    return entity
+
+
 def _write_scene(
     out: _Stream,
     result: RunResult,
@@ -392,8 +432,10 @@ def _write_scene(
 ) -> None:
     """At the steps ``frames`` of :func:`scene_steps` (shape (frames,)): ``/scene`` (covariance
     ellipse, the planned spline and control points of plan row ``rows[k]``, shape (frames,)) and
-    ``/tf`` (frames ``robot`` and ``robot_estimate`` in ``world``); ``t_ns`` of shape (n,)."""
+    ``/tf`` (frames ``robot`` and ``robot_estimate`` in ``world``); ``t_ns`` of shape (n,).
+    With estimated markers ``/scene`` also holds their estimates and 3-sigma ellipses."""
     ts, plan = result.timeseries, result.plan
+    marks = landmarks(ts)
     plan_color, plan_faint = _plan_colors(result)
     rows = np.clip(rows, 0, None)  # before the first update (none in practice): the first row
     has_plan = len(plan["t"]) > 0
@@ -427,6 +469,21 @@ def _write_scene(
             sphere = points.spheres.add(size=Vector3(x=0.16, y=0.16, z=0.16), color=plan_color)
             sphere.pose.orientation.w = 1.0
             positions.append(sphere.pose.position)
+    # The landmarks: a sphere at each estimate, each one's ellipse (moved as the plan's).
+    landmark_positions: list[Vector3] = []
+    if len(marks):
+        estimates = update.entities.add(frame_id=FRAME, id="landmarks/estimate")
+        for rgb in marks.colors:
+            sphere = estimates.spheres.add(size=Vector3(x=0.18, y=0.18, z=0.18),
+                                           color=_color(rgb))
+            sphere.pose.orientation.w = 1.0
+            landmark_positions.append(sphere.pose.position)
+        covariance = update.entities.add(frame_id=FRAME, id="landmarks/covariance")
+        ellipses = drawn(marks.ellipses(frames))  # (frames, k, ELLIPSE_POINTS + 1, 2)
+        for j, rgb in enumerate(marks.colors):
+            lines.append((_add_line(covariance, _color(rgb, 0.85), 0.02),
+                          _points_bytes(ellipses[:, j])))
+    landmark_list = marks.estimate[frames].tolist()  # (frames, k, 2)
     stamps = [entity.timestamp for entity in update.entities]
     tf = FrameTransforms()
     transforms = []
@@ -456,6 +513,8 @@ def _write_scene(
         if has_plan:
             for position, (cx, cy) in zip(positions, ctrl_list[seq], strict=True):
                 position.x, position.y = cx, cy
+        for position, (lx, ly) in zip(landmark_positions, landmark_list[seq], strict=True):
+            position.x, position.y = lx, ly
         out.add(scene_channel, ns, update.SerializeToString())
 
 
@@ -495,6 +554,18 @@ def _wire_tag(field_number: int, wire_type: int) -> int:
     tag = (field_number << 3) | wire_type
     assert tag < 0x80, "single-byte tags only"
     return tag
+
+
+def _tag_bytes(field_number: int, wire_type: int) -> bytes:
+    """A field's key as protobuf writes it: the varint of (number << 3) | wire type (one byte
+    up to field 15, two beyond: a ``/metrics`` row with landmarks has more than 15 fields)."""
+    tag = (field_number << 3) | wire_type
+    out = bytearray()
+    while tag >= 0x80:
+        out.append((tag & 0x7F) | 0x80)
+        tag >>= 7
+    out.append(tag)
+    return bytes(out)
 
 
 # Protobuf wire types: 64-bit, length-delimited, 32-bit.
@@ -554,12 +625,15 @@ def _rows_bytes(columns: Mapping[str, NDArray[Any]]) -> list[bytes]:
         (proto3 accepts them), so every row has the same length: one structured array.
     """
     layout: list[tuple[str, str]] = []
-    for number, values in enumerate(columns.values(), start=1):
-        layout += [(f"tag{number}", "u1"), (f"value{number}", _SCALARS[values.dtype.kind][2])]
+    tags = [_tag_bytes(number, _SCALARS[values.dtype.kind][1])
+            for number, values in enumerate(columns.values(), start=1)]
+    for number, (values, tag) in enumerate(zip(columns.values(), tags, strict=True), start=1):
+        layout += [(f"tag{number}", f"S{len(tag)}"),
+                   (f"value{number}", _SCALARS[values.dtype.kind][2])]
     n = len(next(iter(columns.values()))) if columns else 0
     rec = np.empty(n, dtype=np.dtype(layout))
-    for number, values in enumerate(columns.values(), start=1):
-        rec[f"tag{number}"] = _wire_tag(number, _SCALARS[values.dtype.kind][1])
+    for number, (values, tag) in enumerate(zip(columns.values(), tags, strict=True), start=1):
+        rec[f"tag{number}"] = tag
         rec[f"value{number}"] = values
     blob, size = rec.tobytes(), rec.dtype.itemsize
     return [blob[i * size : (i + 1) * size] for i in range(n)]

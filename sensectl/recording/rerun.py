@@ -12,7 +12,8 @@ Entity paths
 Each map entity holds every archetype of its part (they share its time columns) and is mirrored
 (``MIRROR_SCALE``) in its one static chunk, with its style:
 
-``map/markers``             Points2D, static: marker positions, labelled ``m1 .. mm``
+``map/markers``             Points2D, static: the known markers' positions, labelled ``m1 .. mm``
+                            (an estimated marker is drawn as a landmark instead)
 ``map/paths``               LineStrips2D, static: three strips, the initial guess (before
                             pre-planning), the path when the robot starts moving, the path at
                             the end of the run (labels on hover)
@@ -26,6 +27,15 @@ Each map entity holds every archetype of its part (they share its time columns) 
                             at or before it (``SPLINE_SAMPLES`` on [0, 1]; at t0 the last
                             pre-planning row, the pre-planned path) and its control polygon;
                             Points2D, its control points
+``map/landmarks/truth``     only for a run with estimated markers (active SLAM), static:
+                            LineStrips2D, a cross per landmark (``LANDMARK_CROSS``) at its true
+                            position; Points2D, a dot there labelled ``m<i> (true)``; each
+                            landmark in its colour (:data:`~sensectl.palette.LANDMARK_COLORS`)
+``map/landmarks/estimate``  with it, per map frame: Points2D, the k estimated positions
+                            (labels on hover); LineStrips2D, 2k strips: the estimates of each
+                            landmark so far (as the robot's trail, ``LANDMARK_TRAIL_VERTICES``),
+                            then the closed 3-sigma ellipse of each landmark's P
+                            (``ELLIPSE_POINTS``)
 ``plots/info_lambda_min/estimate``
                             Scalars per step: lambda_min of the consistent P^-1 and, where it
                             differs (:func:`filter_rows`: OG's), of the filter's own P^-1
@@ -38,6 +48,10 @@ Each map entity holds every archetype of its part (they share its time columns) 
 ``plots/energy/spent``      Scalars per step, two series: energy spent so far, the budget E_bar
 ``plots/planner/cost``      Scalars per map frame, as the predictions (plan-row series that are
                             all NaN, e.g. cost and predictions of ``random``, are left out)
+``plots/landmarks/error``   with the landmarks, Scalars per step, k series: |l_hat - l| [m]
+``plots/landmarks/sigma``   Scalars per step, k series: sqrt(lambda_max) of each landmark's P [m]
+                            (the standard deviation along its ellipse's major axis; the
+                            ellipse's semi-major axis is three times it)
 ``metadata``                TextDocument, static: scenario, planner, seed, version, status
 ``__properties/sensectl``   recording property with the same key-value pairs
 
@@ -67,11 +81,14 @@ its values, hence few rows:
   drawn at.
 - The filter's own information is drawn only where it differs from the consistent one (bit for
   bit equal for every planner but OG).
+- Estimated landmarks (active SLAM) add ~0.26 MB to a run of ~1050 steps with three of them,
+  mostly their ellipses (float32 vertices compress poorly) and the noisy error plot.
 
 Colours come from :mod:`sensectl.palette`: the planner's own colour (the same as in the
 report's figures) for the plan, the reference paths, the planner's prediction and cost and the
 energy spent; neutral and gold roles for truth, estimate and markers (legible on a dark and a
-light background).
+light background); each estimated landmark its own colour
+(:data:`~sensectl.palette.LANDMARK_COLORS`) on the map and in its plots.
 
 Reading back (tests): ``rerun.chunk.RrdReader(path)`` -- ``rerun.dataframe`` and
 ``rr.recording.load_recording`` no longer exist in 0.41 -- and ``rerun rrd verify``.
@@ -101,9 +118,13 @@ from sensectl import palette
 from sensectl.core.types import FloatArray
 from sensectl.recording import (
     RRD_NAME,
+    Landmarks,
     RecordingError,
     atomic_output,
     covariance_ellipses,
+    known_markers,
+    landmark_numbers,
+    landmarks,
     map_ranges,
     plan_control_points,
     recording_id,
@@ -133,6 +154,14 @@ BLOCK_ROWS = 256
 MAP_RATE = 20.0
 #: Length [m] of the drawn heading arrows.
 ARROW_LENGTH = 0.5
+#: Half the length [m] of each arm of the cross drawn at a landmark's true position.
+LANDMARK_CROSS = 0.25
+#: Radii in UI points (pixels at 100 % scaling) instead of metres: a fixed size on screen.
+_UI_POINTS = rr.components.Radius.ui_points
+#: Longest prefix (in vertices) of a landmark's drawn trail of estimates: it moves little after
+#: its first sightings. (The file hardly depends on it -- the prefixes repeat and compress --
+#: but a reader holds each chunk whole: at TRAIL_VERTICES its chunk would be ~1.7x larger.)
+LANDMARK_TRAIL_VERTICES = 25
 
 # Colours (sensectl.palette): the roles; the planner's own colour for its plan, its
 # predictions, its cost and the energy it spends.
@@ -274,28 +303,36 @@ def blueprint(result: RunResult) -> rrb.Blueprint:
     """The layout the file opens with: the map beside a column of time-series plots."""
     x_range, y_range = _map_bounds(result)
     bounds = rrb.VisualBounds2D(x_range=x_range, y_range=y_range)
-    return layout(bounds, has_cost=_has_cost(result))
+    return layout(bounds, has_cost=_has_cost(result),
+                  has_landmarks=bool(landmark_numbers(result.timeseries)))
 
 
 def folder_blueprint(run_dir: Path) -> rrb.Blueprint:
     """:func:`blueprint` for a run folder's ``recording.rrd`` without the run in memory (when it
     is served to a browser): the map fits itself to what is drawn; the planner-cost plot when
-    ``plan.parquet`` has a finite cost."""
+    ``plan.parquet`` has a finite cost; the landmarks' plot when ``timeseries.parquet`` has
+    estimated markers' columns."""
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     from sensectl import results
 
-    has_cost = False
+    has_cost = has_landmarks = False
     with contextlib.suppress(Exception):
         cost = pq.read_table(Path(run_dir) / results.PLAN, columns=["cost"])["cost"]
         has_cost = bool(pc.any(pc.is_finite(cost)).as_py())
-    return layout(None, has_cost=has_cost)
+    with contextlib.suppress(Exception):
+        names = pq.read_schema(Path(run_dir) / results.TIMESERIES).names
+        has_landmarks = bool(landmark_numbers(names))
+    return layout(None, has_cost=has_cost, has_landmarks=has_landmarks)
 
 
-def layout(bounds: rrb.VisualBounds2D | None, *, has_cost: bool) -> rrb.Blueprint:
+def layout(
+    bounds: rrb.VisualBounds2D | None, *, has_cost: bool, has_landmarks: bool = False
+) -> rrb.Blueprint:
     """The map (``bounds``, or fitted by the viewer) and the run's metadata beside a column of
-    time-series plots (the planner's cost when ``has_cost``)."""
+    time-series plots (the planner's cost when ``has_cost``, the estimated landmarks' error and
+    uncertainty when ``has_landmarks``)."""
     plots = [
         rrb.TimeSeriesView(origin="plots/info_lambda_min", name="λ_min(P⁻¹): information"),
         rrb.TimeSeriesView(origin="plots/info_lambda_max", name="λ_max(P⁻¹)"),
@@ -304,6 +341,11 @@ def layout(bounds: rrb.VisualBounds2D | None, *, has_cost: bool) -> rrb.Blueprin
     ]
     if has_cost:
         plots.append(rrb.TimeSeriesView(origin="plots/planner", name="planner cost"))
+    if has_landmarks:
+        # The legend where the curves are not: they start at the prior's ~1 m and fall.
+        plots.append(rrb.TimeSeriesView(origin="plots/landmarks",
+                                        name="landmarks: error |l̂ − l| and √λ_max(P) [m]",
+                                        plot_legend=rrb.Corner2D.RightTop))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -426,7 +468,8 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
 
     _log_metadata(rec, meta)
     plan_color = _plan_color(result)
-    _log_static_map(rec, result, plan_color)
+    marks = landmarks(ts)
+    _log_static_map(rec, result, plan_color, marks)
 
     # Per map frame: the poses and trails, the estimate's covariance ellipse, the plan.
     def pose(xs: FloatArray, ys: FloatArray, th: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -449,6 +492,8 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
     ctrl = plan_control_points(plan, n_ctrl)[latest[planned]]  # (frames with a plan, N, 2)
     splines = sample_splines(result.knots, result.degree, ctrl)
     per_plan_frame.send("map/plan", _strips(_flat(splines), _flat(ctrl)), _points(ctrl))
+    if len(marks):
+        _log_landmarks(per_frame, marks, frames)
 
     # Time series (module docstring): one entity per plot and rate, its series side by side in
     # each row (one list<f64> per row: cheap to read back), the rows simplify() keeps.
@@ -485,6 +530,26 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, meta: Mapping[str, str]
             np.asarray(plan["cost"], dtype=np.float64)[latest[planned]], ["planner cost"],
             [plan_color],
         )  # fmt: skip
+    if len(marks):
+        _send_series(rec, "plots/landmarks/error", per_step, marks.error(),
+                     [f"{label} |l̂ − l|" for label in marks.labels], marks.colors)
+        _send_series(rec, "plots/landmarks/sigma", per_step, marks.sigma_max(),
+                     [f"{label} √λ_max(P)" for label in marks.labels],
+                     [(*c, 130) for c in marks.colors])
+
+
+def _log_landmarks(per_frame: _Timeline, marks: Landmarks, frames: NDArray[np.int64]) -> None:
+    """``map/landmarks/estimate`` at the map frames ``frames`` (shape (frames,)): the k current
+    estimates, each one's trail (:func:`_trails`) and 3-sigma ellipse."""
+    k = len(marks)
+    estimate = marks.estimate[frames]  # (frames, k, 2)
+    trails = [_trails(marks.estimate[:, j], frames, LANDMARK_TRAIL_VERTICES) for j in range(k)]
+    ellipses = marks.ellipses(frames)  # (frames, k, ELLIPSE_POINTS + 1, 2)
+    per_frame.send(
+        "map/landmarks/estimate",
+        _points(estimate),
+        _strips(*trails, *(_flat(ellipses[:, j]) for j in range(k))),
+    )
 
 
 def filter_rows(consistent: FloatArray, own: FloatArray) -> NDArray[np.bool_]:
@@ -518,7 +583,7 @@ def _send_series(
     timeline: _Timeline,
     values: FloatArray,
     names: Sequence[str],
-    colors: Sequence[tuple[int, int, int]],
+    colors: Sequence[tuple[int, ...]],
     drawn: NDArray[np.bool_] | None = None,
 ) -> None:
     """One plot entity: ``k`` series side by side, at the rows of ``timeline`` that
@@ -570,15 +635,19 @@ def mirror_map(rec: rr.RecordingStream, parts: Sequence[str]) -> None:
 
 
 def _log_static_map(
-    rec: rr.RecordingStream, result: RunResult, plan_color: tuple[int, int, int]
+    rec: rr.RecordingStream,
+    result: RunResult,
+    plan_color: tuple[int, int, int],
+    marks: Landmarks,
 ) -> None:
     """The map's static part: one chunk per entity, its mirror (:data:`MIRROR_SCALE`) with its
     static data or the style of its per-frame rows."""
     mirror = rr.Transform3D(scale=MIRROR_SCALE)
-    markers = np.asarray(result.markers, dtype=np.float64).reshape(-1, 2)
-    labels = [f"m{i + 1}" for i in range(len(markers))]
+    markers, labels = known_markers(result.markers, marks.numbers)
     rec.log("map/markers", mirror, rr.Points2D(markers, radii=0.15, colors=_MARKER, labels=labels),
             static=True)  # fmt: skip
+    if len(marks):
+        _log_static_landmarks(rec, marks)
     paths = [result.initial_ctrl, result.preplanned_ctrl, result.final_ctrl]
     rec.log(
         "map/paths",
@@ -621,6 +690,40 @@ def _log_static_map(
     )  # fmt: skip
 
 
+def _log_static_landmarks(rec: rr.RecordingStream, marks: Landmarks) -> None:
+    """``map/landmarks/truth`` (a labelled cross at each true position) and the style of
+    ``map/landmarks/estimate``, each landmark in its colour."""
+    mirror = rr.Transform3D(scale=MIRROR_SCALE)
+    colors, k = marks.colors, len(marks)
+    arms = LANDMARK_CROSS * np.array([[[-1.0, -1.0], [1.0, 1.0]], [[-1.0, 1.0], [1.0, -1.0]]])
+    crosses = [truth + arm for truth in marks.truth for arm in arms]  # two strips a landmark
+    # Dots and lines of a fixed size on screen (UI points): legible zoomed out and in, where
+    # a landmark's last ellipse (~0.2 m) is as small as a dot of the robot's scale.
+    rec.log(
+        "map/landmarks/truth",
+        mirror,
+        rr.LineStrips2D(crosses, radii=_UI_POINTS(1.25), colors=[c for c in colors for _ in arms]),
+        rr.Points2D(marks.truth, radii=_UI_POINTS(2.5), colors=colors,
+                    labels=[f"{label} (true)" for label in marks.labels]),
+        static=True,
+    )  # fmt: skip
+    rec.log(
+        "map/landmarks/estimate",
+        mirror,
+        rr.Points2D.from_fields(colors=colors, radii=_UI_POINTS(4.0),
+                                labels=[f"{label} estimate" for label in marks.labels],
+                                show_labels=False),
+        rr.LineStrips2D.from_fields(
+            colors=[*((*c, 150) for c in colors), *((*c, 220) for c in colors)],
+            radii=_UI_POINTS([0.75] * k + [1.0] * k),
+            labels=[*(f"{label}: estimates so far" for label in marks.labels),
+                    *(f"{label}: 3σ covariance" for label in marks.labels)],
+            show_labels=False,
+        ),
+        static=True,
+    )  # fmt: skip
+
+
 def last_of_equal_times(t: FloatArray) -> NDArray[np.int64]:
     """Indices of the rows not followed by a row of the same time (t non-decreasing)."""
     t = np.asarray(t, dtype=np.float64)
@@ -651,12 +754,12 @@ def map_frames(t: FloatArray, rate: float = MAP_RATE) -> NDArray[np.int64]:
 
 
 def _trails(
-    xy: FloatArray, rows: NDArray[np.int64] | None = None
+    xy: FloatArray, rows: NDArray[np.int64] | None = None, vertices: int = TRAIL_VERTICES
 ) -> tuple[FloatArray, NDArray[np.int64]]:
     """Vertices of the trail at the steps ``rows`` (default: every step), flattened: the row of
     step i is ``xy[0:i:d]`` then ``xy[i]``.
 
-    ``d = ceil(n / TRAIL_VERTICES)``, so each row has at most ``TRAIL_VERTICES + 1`` vertices.
+    ``d = ceil(n / vertices)``, so each row has at most ``vertices + 1`` vertices.
 
     Returns
     -------
@@ -664,7 +767,7 @@ def _trails(
     lengths : ndarray, shape (len(rows),)
     """
     n = len(xy)
-    d = max(1, -(-n // TRAIL_VERTICES))
+    d = max(1, -(-n // vertices))
     rows = np.arange(n) if rows is None else np.asarray(rows, dtype=np.int64)
     lengths = -(-rows // d) + 1  # ceil(i / d) decimated vertices, then the current one
     starts = np.cumsum(lengths) - lengths
@@ -715,12 +818,17 @@ def _has_cost(result: RunResult) -> bool:
 
 def _map_bounds(result: RunResult) -> tuple[tuple[float, float], tuple[float, float]]:
     """The map's ranges (:func:`~sensectl.recording.map_ranges`, y mirrored) covering markers,
-    trajectories and every drawn path."""
+    trajectories, every drawn path and the estimated landmarks (true positions, estimates,
+    final ellipses)."""
     ts = result.timeseries
+    marks = landmarks(ts)
     return map_ranges([
         np.asarray(result.markers, dtype=np.float64).reshape(-1, 2),
         np.column_stack([ts["x"], ts["y"]]),
         np.column_stack([ts["x_hat"], ts["y_hat"]]),
         np.asarray(result.initial_ctrl, dtype=np.float64),
         np.asarray(result.final_ctrl, dtype=np.float64),
+        marks.truth,
+        marks.estimate,
+        marks.ellipses(slice(-1, None)),
     ])

@@ -14,9 +14,12 @@
 Figures per grid point (suffix ``_<point>`` on a grid): ``fig1`` (one seed, every planner),
 ``lambda_min_seed`` (λmin(P⁻¹)(t) of that seed, planners overlaid), ``lambda_min_band`` (median
 and IQR over the seeds; with two ok runs of a planner or more), ``fig2`` and ``fig2_actual``
-(box plots, runs paired by seed); on a grid also ``trend_<metric>[_<param>]`` (medians with
-bootstrap intervals). Tables: ``table1``, ``medians``, ``preplanning`` (when recorded),
-``nees``, ``comparisons`` (suffix ``_<point>``), and on a grid ``grid_<metric>``.
+(box plots, runs paired by seed); when markers are estimated also ``landmarks_seed`` (the
+estimated markers of Fig. 1's seed, zoomed) and ``fig2_map`` (box plots of the map block); on a
+grid also ``trend_<metric>[_<param>]`` (medians with bootstrap intervals). Tables: ``table1``,
+``medians``, ``augmented`` (the pose block, the map block and the NEES over all n states, when
+markers are estimated), ``preplanning`` (when recorded), ``nees``, ``comparisons`` (suffix
+``_<point>``), and on a grid ``grid_<metric>``.
 
 The whole folder is built in a temporary folder next to it and then swapped in, so a reader
 never sees a half-written report. Only runs with status ``ok`` enter the statistics; the others
@@ -156,8 +159,9 @@ def _with_values(scenario: Mapping[str, Any], values: Mapping[str, Any]) -> dict
 
 
 def _numbers(value: Any, scale: Any) -> tuple[float, ...] | None:
-    """``scale * value`` as a tuple of floats (a scalar, a list, or the diagonal of a diagonal
-    matrix); None when ``value`` is not numeric (or a matrix is not diagonal)."""
+    """``scale * value`` as a tuple of floats (a scalar, a list, the diagonal of a diagonal
+    matrix, or the entries of any other array, row by row: per-marker noise rows); None when
+    ``value`` is not numeric (or a square matrix is not diagonal)."""
     try:
         arr = np.asarray(value, dtype=float)
         factor = 1.0 if scale is None else float(scale)
@@ -167,7 +171,7 @@ def _numbers(value: Any, scale: Any) -> tuple[float, ...] | None:
         if np.count_nonzero(arr - np.diag(np.diag(arr))):
             return None
         arr = np.diag(arr)
-    return tuple(float(v) for v in factor * np.atleast_1d(arr))
+    return tuple(float(v) for v in factor * np.ravel(arr))
 
 
 def is_table1_like(scenario: Mapping[str, Any]) -> bool:
@@ -243,8 +247,11 @@ def _section(point: str | None, values: dict[str, Any], runs: pd.DataFrame,
     ok = runs[runs["status"] == "ok"]
     return render.Section(
         point=point, values=values, table1=_table1(ok, planners), table1_like=table1_like,
-        describe=stats.describe(ok, planners), nees=stats.nees_table(ok, planners),
-        comparisons=stats.compare(ok, planners), preplanning=stats.preplanning_table(ok, planners),
+        describe=stats.describe(ok, planners, stats.described_metrics(ok)),
+        nees=stats.nees_table(ok, planners),
+        comparisons=stats.compare(ok, planners, stats.compared_metrics(ok)),
+        preplanning=stats.preplanning_table(ok, planners),
+        augmented=stats.augmented_table(ok, planners),
     )
 
 
@@ -300,17 +307,31 @@ def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame
         np.asarray(_get(scenario, "markers.positions") or [], float).reshape(-1, 2),
         {"markers.position_scale": _get(scenario, "markers.position_scale") or 1.0})
     degree = int(_get(scenario, "path.degree") or 3)
+    landmarks = any(figures.landmark_numbers(t.timeseries) for t in traces)
     refs = [_write_figure(
         work, f"fig1{suffix}",
         lambda w: figures.fig1(traces, markers, degree, w, f"seed {chosen}{where}"),
         f"Fig. 1{where}, seed {chosen}: trajectories per planner (true: black, estimate: grey, "
         "initial guess: dotted grey; in the planner's colour: the path at the start of motion "
         "(thin), the final B-spline (thick), the best local optimum at t0 where it was "
-        "computed (dashed); markers: triangles); the estimation errors and λmin(P⁻¹) over "
-        "time, planners overlaid (consistent; the filter's own dotted where it differs)."
+        "computed (dashed); " + ("known " if landmarks else "") + "markers: triangles"
+        + ("; the estimated markers: their true position (black diamond), in the planner's "
+           "colour the final estimate (cross) and its final 3σ ellipse (the filter's own P)"
+           if landmarks else "")
+        + "); the estimation errors and λmin(P⁻¹) over time, planners overlaid (consistent; "
+        "the filter's own dotted where it differs)."
         + ("" if all(trace.plan is not None for trace in traces) else
            f" Seed {chosen} was not recorded (--record), so its planned paths are not drawn."),
         options)]
+    if landmarks:
+        refs.append(_write_figure(
+            work, f"landmarks_seed{suffix}",
+            lambda w: figures.landmark_figure(traces, w, f"seed {chosen}{where}"),
+            f"The estimated markers at t_f{where}, seed {chosen}, each zoomed on its true "
+            "position (black diamond; the seed's map, the same for every planner): per planner "
+            "the final estimate (cross) and the 3σ ellipse of the filter's own final covariance "
+            "(a consistent filter's ellipse holds the truth in about 99 % of the runs).",
+            options))
     refs.append(_write_figure(
         work, f"lambda_min_seed{suffix}", lambda w: figures.lambda_seed_figure(traces, w),
         f"λmin(P⁻¹) over time{where}, seed {chosen}: every planner of the seed (the same "
@@ -332,6 +353,8 @@ def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame
             f"λmin(P⁻¹) over the normalised time t / t_f{where}: median (line) and "
             "interquartile range (band) over the ok runs of each planner (each run "
             "interpolated at τ·t_f, so τ = 1 is its final value).", options))
+    boxes = ("(boxes: quartiles, whiskers 1.5 IQR; dots: runs; grey lines join the runs of one "
+             "seed: the same initial path and noise for every planner)")
     for tag, metrics, what in (("fig2", ("cov_lambda_max", "cov_trace"), "consistent"),
                                ("fig2_actual", ("actual_cov_lambda_max", "actual_cov_trace"),
                                 "actual")):
@@ -339,17 +362,25 @@ def _section_figures(res: results.Results, point: str | None, runs: pd.DataFrame
             work, f"{tag}{suffix}",
             lambda w, m=metrics: figures.box_figure(ok, planners, m, w),  # type: ignore[misc]
             f"Fig. 2{where}: λmax(P(t_f)) and tr P(t_f) of the {what} covariance by planner over "
-            "the ok runs (boxes: quartiles, whiskers 1.5 IQR; dots: runs; grey lines join the "
-            "runs of one seed: the same initial path and noise for every planner).", options))
+            f"the ok runs {boxes}.", options))
+    if stats.has_landmarks(ok):
+        refs.append(_write_figure(
+            work, f"fig2_map{suffix}",
+            lambda w: figures.box_figure(ok, planners, stats.LANDMARK_METRICS, w),
+            f"The map block{where}: λmax of the estimated markers' block of the consistent and "
+            "of the actual P(t_f), the mean area of their 3σ ellipses (consistent P) and the "
+            "RMS of their position errors "
+            f"at t_f, by planner over the ok runs {boxes}.", options))
     return tuple(refs)
 
 
 def _trend_figures(ok: pd.DataFrame, planners: tuple[str, ...], params: tuple[str, ...],
                    work: Path, options: FigureOptions) -> tuple[render.FigureRef, ...]:
-    """Per headline metric and swept parameter: the median and its bootstrap interval."""
+    """Per headline metric (and map-block metric, when markers are estimated) and swept
+    parameter: the median and its bootstrap interval."""
     refs = []
     axes = params or ("point",)
-    for metric in stats.HEADLINE_METRICS:
+    for metric in stats.compared_metrics(ok):
         for param in axes:
             others = tuple(p for p in axes if p != param)
             tag = "" if len(axes) == 1 else "_" + param.replace(".", "-")

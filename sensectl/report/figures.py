@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import re
+import textwrap
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -36,12 +37,14 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.lines import Line2D
+from numpy.typing import ArrayLike
 
-from sensectl import palette
+from sensectl import palette, runresult
 from sensectl.core.angles import wrap
 from sensectl.core.bspline import basis_matrix, clamped_uniform_knots
 from sensectl.core.types import FloatArray
 from sensectl.report.stats import CI_LEVEL, METRIC_LABELS, bootstrap_median_ci, finite
+from sensectl.runresult import LANDMARK_COLUMNS
 
 #: Formats a figure can be written in.
 FIGURE_FORMATS: tuple[str, ...] = ("png", "pdf", "svg")
@@ -104,6 +107,13 @@ JITTER = 0.12
 TAU_SAMPLES = 101
 #: Horizontal offset between the planners' markers in a trend figure (fraction of a step).
 DODGE = 0.06
+#: Mean width of a character of an axes title [in] (DejaVu Sans at 8 pt, a little spare).
+TITLE_CHAR_IN = 0.068
+#: Points along a drawn covariance ellipse (closed: the first point is repeated last).
+ELLIPSE_SAMPLES = 121
+#: Radius of the drawn covariance ellipses in standard deviations (3σ, as the summary's
+#: ``landmark_area_3sigma``).
+ELLIPSE_SIGMA = 3.0
 
 
 @dataclass(frozen=True)
@@ -227,6 +237,13 @@ def _style_of(index: int) -> Any:
     return PLANNER_STYLES[index % len(PLANNER_STYLES)]
 
 
+def _fit_title(text: str, inches: float) -> str:
+    """``text`` broken at spaces into lines that fit a panel ``inches`` wide (one line when it
+    fits already): about :data:`TITLE_CHAR_IN` inches per character of a title."""
+    chars = max(10, int(inches / TITLE_CHAR_IN))
+    return text if len(text) <= chars else textwrap.fill(text, chars)
+
+
 def _legend_below(fig: Figure, handles: list[Any], labels: list[str], ncol: int) -> None:
     if handles:
         fig.legend(handles, labels, loc="outside lower center", ncol=max(1, ncol))
@@ -300,6 +317,56 @@ def best_optimum(table: pd.DataFrame | None) -> FloatArray | None:
     return control_points(table.iloc[int(np.nanargmax(values))])
 
 
+def landmark_numbers(timeseries: pd.DataFrame | None) -> tuple[int, ...]:
+    """The 1-based numbers of the markers a run estimated (:func:`sensectl.runresult.
+    landmark_numbers` of its time series' columns; empty for None)."""
+    return () if timeseries is None else runresult.landmark_numbers(timeseries.columns)
+
+
+def ellipse_points(center: ArrayLike, cov: ArrayLike, sigma: float = ELLIPSE_SIGMA,
+                   samples: int = ELLIPSE_SAMPLES) -> FloatArray:
+    """The ``sigma``-standard-deviation ellipse {c + d : dᵀ P⁻¹ d = sigma²} of a 2-D Gaussian.
+
+    Parameters
+    ----------
+    center : array_like, shape (2,), the mean c [m]
+    cov : array_like, shape (2, 2), its covariance P [m²] (symmetrised; negative eigenvalues of
+        rounding are taken as 0)
+    sigma : radius in standard deviations
+    samples : points, the first repeated last (a closed curve)
+
+    Returns
+    -------
+    ndarray, shape (samples, 2) [m]; its area tends to π sigma² √det P as samples grow.
+    """
+    c = np.asarray(center, dtype=float).reshape(2)
+    p = np.asarray(cov, dtype=float).reshape(2, 2)
+    w, v = np.linalg.eigh(0.5 * (p + p.T))
+    angle = np.linspace(0.0, 2.0 * np.pi, samples)
+    circle = np.vstack([np.cos(angle), np.sin(angle)])  # (2, samples)
+    axes = v @ (sigma * np.sqrt(np.clip(w, 0.0, None))[:, None] * circle)
+    points: FloatArray = c + axes.T
+    return points
+
+
+def final_landmarks(timeseries: pd.DataFrame) -> list[tuple[int, FloatArray, FloatArray,
+                                                             FloatArray]]:
+    """Per estimated marker (:func:`landmark_numbers`) at the last row where its estimate and
+    covariance are finite: (number, true position (2,) [m], estimate (2,) [m], filter
+    covariance (2, 2) [m²]); markers without such a row are left out."""
+    out = []
+    for i in landmark_numbers(timeseries):
+        cols = [c.format(i=i) for c in LANDMARK_COLUMNS]
+        values = timeseries[cols].to_numpy(float)
+        good = np.flatnonzero(np.isfinite(values).all(axis=1))
+        if not good.size:
+            continue
+        x, y, xh, yh, pxx, pxy, pyy = values[good[-1]]
+        out.append((i, np.array([x, y]), np.array([xh, yh]),
+                    np.array([[pxx, pxy], [pxy, pyy]])))
+    return out
+
+
 def _rows(panel: str, series: str, planner: str, seed: int, x: Any, y: Any) -> pd.DataFrame:
     return pd.DataFrame({"panel": panel, "series": series, "planner": planner, "seed": seed,
                          "x": np.asarray(x, float), "y": np.asarray(y, float)})
@@ -318,6 +385,28 @@ _TRAJECTORY_ROLES: dict[str, tuple[str, str | None, float, Any]] = {
     "true": ("true trajectory", palette.FIGURE_TRUTH, 1.3, "-"),
     "estimate": ("estimate", palette.FIGURE_ESTIMATE, 0.7, "-"),
 }
+#: How an estimated marker is drawn: its true position (an open black diamond), in the
+#: planner's colour its final estimate (a cross) and its final 3σ ellipse (a thin line).
+_LANDMARK_TRUE: dict[str, Any] = {"marker": "D", "ms": 3.5, "mfc": "none", "mew": 0.7, "ls": "none"}
+_LANDMARK_ESTIMATE: dict[str, Any] = {"marker": "x", "ms": 4.0, "mew": 1.0, "ls": "none"}
+_LANDMARK_ELLIPSE_LW = 0.9
+
+
+def _landmarks(ax: Axes, trace: RunTrace, color: str, data: list[pd.DataFrame]) -> None:
+    """The run's estimated markers at t_f (:func:`final_landmarks`), their rows appended to
+    ``data``: series ``landmark_<i>_true``, ``landmark_<i>_estimate`` (one point each) and
+    ``landmark_<i>_ellipse`` (the closed 3σ ellipse of the filter's P, :func:`ellipse_points`)."""
+    if trace.timeseries is None:
+        return
+    for i, truth, estimate, cov in final_landmarks(trace.timeseries):
+        ring = ellipse_points(estimate, cov)
+        ax.plot(ring[:, 0], ring[:, 1], color=color, lw=_LANDMARK_ELLIPSE_LW)
+        ax.plot(truth[0], truth[1], color=palette.FIGURE_TRUTH, **_LANDMARK_TRUE)
+        ax.plot(estimate[0], estimate[1], color=color, **_LANDMARK_ESTIMATE)
+        for role, xy in (("true", truth[None, :]), ("estimate", estimate[None, :]),
+                         ("ellipse", ring)):
+            data.append(_rows("trajectory", f"landmark_{i}_{role}", trace.planner, trace.seed,
+                              xy[:, 0], xy[:, 1]))
 
 
 def _trajectory_panel(ax: Axes, trace: RunTrace, markers: FloatArray, degree: int,
@@ -343,8 +432,11 @@ def _trajectory_panel(ax: Axes, trace: RunTrace, markers: FloatArray, degree: in
         draw("true", ts[["x", "y"]].to_numpy(float))
         draw("estimate", ts[["x_hat", "y_hat"]].to_numpy(float))
         ax.plot(ts["x"].iloc[:1], ts["y"].iloc[:1], "o", color=palette.FIGURE_TRUTH, ms=3)
-    if markers.size:
-        ax.plot(markers[:, 0], markers[:, 1], "^", color=palette.FIGURE_MARKER, ms=4, ls="none")
+    estimated = set(landmark_numbers(ts))
+    known = markers[[j for j in range(len(markers)) if j + 1 not in estimated]]
+    if known.size:  # an estimated marker's nominal position is not its true one
+        ax.plot(known[:, 0], known[:, 1], "^", color=palette.FIGURE_MARKER, ms=4, ls="none")
+    _landmarks(ax, trace, color, data)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -352,15 +444,24 @@ def _trajectory_panel(ax: Axes, trace: RunTrace, markers: FloatArray, degree: in
     ax.grid(True)
 
 
-def _role_handles() -> tuple[list[Line2D], list[str]]:
-    """Legend entries of the trajectory roles (planner-coloured roles shown in dark grey)."""
+def _role_handles(landmarks: bool = False) -> tuple[list[Line2D], list[str]]:
+    """Legend entries of the trajectory roles (planner-coloured roles shown in dark grey), and
+    with ``landmarks`` those of the estimated markers."""
     handles, labels = [], []
     for role in ("true", "estimate", "initial", "start", "final", "optimum"):
         label, c, lw, ls = _TRAJECTORY_ROLES[role]
         handles.append(Line2D([], [], color=c or palette.FIGURE_ANY_PLANNER, lw=lw, ls=ls))
         labels.append(label)
     handles.append(Line2D([], [], color=palette.FIGURE_MARKER, marker="^", ls="none", ms=4))
-    labels.append("markers")
+    labels.append("known markers" if landmarks else "markers")
+    if landmarks:
+        handles.append(Line2D([], [], color=palette.FIGURE_TRUTH, **_LANDMARK_TRUE))
+        labels.append("estimated marker: true position")
+        handles.append(Line2D([], [], color=palette.FIGURE_ANY_PLANNER, **_LANDMARK_ESTIMATE))
+        labels.append("its final estimate")
+        handles.append(Line2D([], [], color=palette.FIGURE_ANY_PLANNER, marker="o", ms=7,
+                              mfc="none", mew=_LANDMARK_ELLIPSE_LW, ls="none"))
+        labels.append(f"its final {ELLIPSE_SIGMA:g}σ ellipse (filter)")
     return handles, labels
 
 
@@ -370,15 +471,19 @@ def fig1(traces: Sequence[RunTrace], markers: FloatArray, degree: int, width: fl
 
     Trajectory panels: the true trajectory (black), its estimate (grey), the initial guess
     (dotted grey), and in the planner's colour the path at the start of motion (thin), the final
-    B-spline (thick) and the best local optimum at t0 (dashed, where computed); the markers
-    (triangles). Time panels, all planners overlaid in their colours: e_x, e_y, e_θ = q̂ - q
+    B-spline (thick) and the best local optimum at t0 (dashed, where computed); the known markers
+    (triangles); the markers the run estimated (:func:`landmark_numbers`), at t_f: the true
+    position (open black diamond), in the planner's colour the estimate (cross) and the 3σ
+    ellipse of the filter's covariance. Time panels, all planners overlaid in their colours:
+    e_x, e_y, e_θ = q̂ - q
     (angle wrapped) and λmin of the consistent P⁻¹ (the filter's own dotted, where it differs).
     Wide (>= :data:`NARROW` in): trajectories left, time panels right; narrow: stacked.
 
     Parameters
     ----------
     traces : one :class:`RunTrace` per planner, in display order
-    markers : ndarray, shape (m, 2)
+    markers : ndarray, shape (m, 2), every marker's nominal position [m] (those a run
+        estimated are drawn from its time series instead)
     degree : B-spline degree of the path
     width : figure width [in]
 
@@ -386,8 +491,10 @@ def fig1(traces: Sequence[RunTrace], markers: FloatArray, degree: int, width: fl
     -------
     Plot
         data columns ``panel`` (trajectory, error, lambda_min), ``series``, ``planner``,
-        ``seed``, ``x``, ``y``: trajectory points (x, y [m]); errors (t [s], error [m or rad],
-        series e_x, e_y, e_theta); λmin (t [s], value; series consistent, filter).
+        ``seed``, ``x``, ``y``: trajectory points (x, y [m]; an estimated marker i's series
+        ``landmark_<i>_true``, ``landmark_<i>_estimate``, ``landmark_<i>_ellipse``); errors
+        (t [s], error [m or rad], series e_x, e_y, e_theta); λmin (t [s], value; series
+        consistent, filter).
     """
     data: list[pd.DataFrame] = []
     with _style():
@@ -403,7 +510,7 @@ def fig1(traces: Sequence[RunTrace], markers: FloatArray, degree: int, width: fl
         if planner_handles:
             layout.lam.legend(planner_handles, [t.planner for t in traces], loc="best",
                               ncol=1 if len(traces) <= 3 else 2)
-        handles, labels = _role_handles()
+        handles, labels = _role_handles(any(landmark_numbers(t.timeseries) for t in traces))
         if layout.legend is not None:
             legend = layout.legend.legend(handles, labels, loc="center", borderaxespad=0.0)
             legend.set_in_layout(False)  # the slot's size, not the legend's, sets the layout
@@ -493,6 +600,84 @@ def _fig1_time_axes(layout: _Fig1Layout) -> None:
     lam_ax.set_ylabel(r"$\lambda_{\min}(P^{-1})$")
     lam_ax.set_title(r"$\lambda_{\min}(P^{-1})$, consistent (dotted: the filter's own)")
     lam_ax.grid(True)
+
+
+# ---------------------------------------------------------------------------------------------
+# The estimated markers of one seed, zoomed
+
+
+def landmark_figure(traces: Sequence[RunTrace], width: float, title: str = "") -> Plot:
+    """The markers the runs of one seed estimated, at t_f: one panel per marker, zoomed on it.
+
+    Each panel shows the marker's true position (open black diamond; the seed's, the same for
+    every planner) and per planner, in its colour and line style, the final estimate (cross)
+    and the 3σ ellipse of the filter's final covariance (:func:`final_landmarks`). Equal axes;
+    panels wrap into rows (about 1.75 in each).
+
+    Parameters
+    ----------
+    traces : one :class:`RunTrace` per planner of the seed, in display order
+    width : figure width [in]
+
+    Returns
+    -------
+    Plot
+        data columns ``marker`` (1-based number), ``series`` (true, estimate, ellipse),
+        ``planner``, ``seed``, ``x``, ``y`` [m] (the ellipse closed: its first point repeated).
+    """
+    finals = {t.planner: {i: (truth, est, cov) for i, truth, est, cov in
+                          (final_landmarks(t.timeseries) if t.timeseries is not None else [])}
+              for t in traces}
+    numbers = sorted({i for per in finals.values() for i in per})
+    data: list[pd.DataFrame] = []
+    with _style():
+        ncols = max(1, min(len(numbers), int(width // 1.75)))
+        nrows = max(1, math.ceil(len(numbers) / ncols))
+        side = min(width / ncols, 2.6)
+        fig = _new_figure(width, side * nrows + 0.55)
+        axes = list(np.atleast_2d(fig.subplots(nrows, ncols, squeeze=False)).ravel())
+        for extra in axes[len(numbers):]:
+            extra.set_visible(False)
+        handles: dict[str, Any] = {}
+        for ax, i in zip(axes, numbers, strict=False):
+            truth_drawn = False
+            for k, trace in enumerate(traces):
+                found = finals[trace.planner].get(i)
+                if found is None:
+                    continue
+                truth, est, cov = found
+                color = palette.planner_color(trace.planner)
+                ring = ellipse_points(est, cov)
+                line = ax.plot(ring[:, 0], ring[:, 1], color=color, ls=_style_of(k),
+                               lw=_LANDMARK_ELLIPSE_LW + 0.2)[0]
+                ax.plot(est[0], est[1], color=color, **_LANDMARK_ESTIMATE)
+                handles.setdefault(trace.planner, line)
+                if not truth_drawn:
+                    ax.plot(truth[0], truth[1], color=palette.FIGURE_TRUTH,
+                            **{**_LANDMARK_TRUE, "ms": 5.0}, zorder=3)
+                    truth_drawn = True
+                for series, xy in (("true", truth[None, :]), ("estimate", est[None, :]),
+                                   ("ellipse", ring)):
+                    frame = _rows("landmark", series, trace.planner, trace.seed, xy[:, 0],
+                                  xy[:, 1]).drop(columns="panel")
+                    data.append(frame.assign(marker=i))
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_title(f"marker {i}")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+            ax.grid(True)
+        legend_handles = [*handles.values(),
+                          Line2D([], [], color=palette.FIGURE_TRUTH, **{**_LANDMARK_TRUE,
+                                                                          "ms": 5.0}),
+                          Line2D([], [], color=palette.FIGURE_ANY_PLANNER, **_LANDMARK_ESTIMATE)]
+        labels = [f"{p}: {ELLIPSE_SIGMA:g}σ ellipse" for p in handles] + [
+            "true position", "final estimate"]
+        _legend_below(fig, legend_handles, labels, min(len(labels), 6 if width >= NARROW else 3))
+        if title:
+            fig.suptitle(title)
+    columns = ["marker", "series", "planner", "seed", "x", "y"]
+    out = (pd.concat(data, ignore_index=True)[columns] if data else pd.DataFrame(columns=columns))
+    return Plot(fig, out)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -671,7 +856,8 @@ def box_figure(frame: pd.DataFrame, planners: Sequence[str], metrics: Sequence[s
             ax.set_xlim(0.4, len(planners) + 0.6)
             if _wide(np.concatenate(groups) if groups else np.empty(0), LOG_Y_SPAN):
                 ax.set_yscale("log")
-            ax.set_title(METRIC_LABELS.get(metric, metric))
+            ax.set_title(_fit_title(METRIC_LABELS.get(metric, metric),
+                                    width / max(len(metrics), 1)))
             ax.grid(True, axis="y")
         if title:
             fig.suptitle(title)

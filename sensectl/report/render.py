@@ -28,14 +28,17 @@ import pandas as pd
 from sensectl.report import latex
 from sensectl.report.blocks import Block, Heading, Image, Paragraph, Table, TexTable
 from sensectl.report.stats import (
+    AUGMENTED_METRICS,
     BOOTSTRAP_RESAMPLES,
     CI_LEVEL,
     DESCRIBE_METRICS,
     HEADLINE_METRICS,
+    LANDMARK_METRICS,
     LOWER_IS_BETTER,
     METRIC_LABELS,
     MIN_GROUP,
     NEES_LEVEL,
+    NEES_RUN_LEVEL,
     PAPER_TABLE1,
     STATE_DIM,
 )
@@ -72,6 +75,9 @@ class Section:
     comparisons: pd.DataFrame
     figures: tuple[FigureRef, ...] = ()
     preplanning: pd.DataFrame = field(default_factory=pd.DataFrame)
+    #: Per planner the pose block, the map block and the NEES over all n states
+    #: (:func:`sensectl.report.stats.augmented_table`); empty when no marker is estimated.
+    augmented: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 @dataclass(frozen=True)
@@ -153,6 +159,12 @@ METRIC_TEX: dict[str, str] = {
     "nees": r"NEES$(t_f)$",
     "energy": r"energy [\si{\metre}]",
     "wall_s": r"wall time [\si{\second}]",
+    "landmark_cov_lambda_max": r"$\lambda_{\max}(P_\mathrm{map}(t_f))$ [\si{\metre\squared}], "
+                               "consistent",
+    "actual_landmark_cov_lambda_max": r"$\lambda_{\max}(P_\mathrm{map}(t_f))$ "
+                                      r"[\si{\metre\squared}], actual",
+    "landmark_area_3sigma": r"mean $3\sigma$ ellipse area [\si{\metre\squared}]",
+    "landmark_err_rms": r"landmark error, RMS [\si{\metre}]",
 }
 _NO_UNIT = ("$P$ mixes \\si{\\metre\\squared} and \\si{\\radian\\squared}: its eigenvalues and "
             "trace (and those of $P^{-1}$) carry no single unit")
@@ -263,15 +275,124 @@ def _preplanning(section: Section) -> Table:
                  name=f"preplanning{_suffix(section)}", tex=tex)
 
 
+def _dims(frame: pd.DataFrame, column: str) -> list[int]:
+    """The distinct state dimensions of a table's ``column`` (finite ones, ascending)."""
+    if column not in frame:
+        return []
+    return sorted({int(d) for d in pd.to_numeric(frame[column], errors="coerce").dropna()})
+
+
+def _dim_text(dims: Sequence[int]) -> str:
+    """"3" for one state dimension, "d" (each row's own) for several."""
+    return str(dims[0]) if len(dims) == 1 else "d"
+
+
 def _nees(section: Section) -> Table:
-    header = ("planner", "n", "mean NEES", f"{NEES_LEVEL:.0%} band of χ²(3n)/n", "in band")
+    dims = _dims(section.nees, "dim")
+    mixed = len(dims) > 1
+    d = str(dims[0]) if len(dims) == 1 else (str(STATE_DIM) if not dims else "d")
+    header = ("planner", "n", *(("state dim",) if mixed else ()), "mean NEES",
+              f"{NEES_LEVEL:.0%} band of χ²({d}n)/n", "in band")
     rows = tuple(
-        (str(r["planner"]), num(r["n"]), num(r["nees_mean"]),
+        (str(r["planner"]), num(r["n"]), *((num(r["dim"]),) if mixed else ()),
+         num(r["nees_mean"]),
          "–" if _missing(r["band_low"]) else f"[{num(r['band_low'])}, {num(r['band_high'])}]",
          num(r["within"]))
         for r in section.nees.to_dict("records")
     )
     return Table(header, rows, name=f"nees{_suffix(section)}")
+
+
+#: The augmented-state table's blocks in LaTeX: (label row, metrics).
+_BLOCKS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    (r"pose block $(x, y, \theta)$", ("cov_lambda_max", "info_lambda_min")),
+    ("map block (the estimated markers)", LANDMARK_METRICS),
+    ("the whole state", ("nees",)),
+)
+#: Header cells of the augmented-state table per metric (the block says which P).
+_AUGMENTED_LABELS: dict[str, str] = {
+    "cov_lambda_max": "pose: λmax(P(tf))",
+    "info_lambda_min": "pose: λmin(P⁻¹(tf))",
+    "landmark_cov_lambda_max": "map: λmax(P(tf)) [m²], consistent",
+    "actual_landmark_cov_lambda_max": "map: λmax(P(tf)) [m²], actual",
+    "landmark_area_3sigma": "map: mean 3σ ellipse area [m²]",
+    "landmark_err_rms": "map: error RMS [m]",
+}
+_AUGMENTED_TEX: dict[str, str] = {
+    "cov_lambda_max": r"$\lambda_{\max}(P(t_f))$",
+    "info_lambda_min": r"$\lambda_{\min}(P^{-1}(t_f))$",
+    "landmark_cov_lambda_max": r"$\lambda_{\max}(P(t_f))$ [\si{\metre\squared}]",
+    "actual_landmark_cov_lambda_max": r"$\lambda_{\max}(P(t_f))$ [\si{\metre\squared}], "
+                                      "actual",
+    "landmark_area_3sigma": r"mean $3\sigma$ ellipse area [\si{\metre\squared}]",
+    "landmark_err_rms": r"error, RMS [\si{\metre}]",
+}
+
+
+def _quartiles(rec: Mapping[Any, Any], m: str) -> str:
+    med, lo, hi = rec[f"{m}_median"], rec[f"{m}_q25"], rec[f"{m}_q75"]
+    return "–" if _missing(med) else f"{num(med)} [{num(lo)}, {num(hi)}]"
+
+
+def _in_band(rec: Mapping[Any, Any]) -> str:
+    """"3/4 (75 %)": runs whose NEES lies in their χ²(n) band, of those with a NEES."""
+    if not rec["nees_runs"]:
+        return "–"
+    return f"{int(rec['nees_inside'])}/{int(rec['nees_runs'])} ({rec['nees_fraction']:.0%})"
+
+
+def _augmented(section: Section) -> Table:
+    """Per planner the pose block, the map block and the NEES over all n states."""
+    frame = section.augmented
+    dims = _dims(frame, "state_dim")
+    d = _dim_text(dims)
+    band = f"{NEES_RUN_LEVEL:.0%} band of χ²({d})"
+    header = ("planner", "n", *(_AUGMENTED_LABELS[m] for m in AUGMENTED_METRICS[:-1]),
+              f"NEES(tf) over n = {d}", band, "runs in band")
+    rows = []
+    for rec in frame.to_dict("records"):
+        rows.append((str(rec["planner"]), num(rec["n"]),
+                     *(_quartiles(rec, m) for m in AUGMENTED_METRICS),
+                     "–" if _missing(rec["nees_band_low"]) else
+                     f"[{num(rec['nees_band_low'])}, {num(rec['nees_band_high'])}]",
+                     _in_band(rec)))
+    # LaTeX: one row per metric and one column per planner (as the medians table), each block
+    # a label row over its metrics
+    recs = frame.to_dict("records")
+
+    def cell(rec: Mapping[Any, Any], m: str) -> str:
+        text = _quartiles(rec, m)
+        if text == "–":
+            return "--"
+        med, _, rest = text.partition(" ")
+        return latex.stacked([latex.text(med), latex.text(rest)])
+
+    tex_rows: list[tuple[str, ...]] = []
+    rules: list[int] = []
+    for label, metrics in _BLOCKS:
+        rules.append(len(tex_rows))
+        tex_rows.append((label,))
+        for m in metrics:
+            name = (f"NEES$(t_f)$, $n = {d}$" if m == "nees" else _AUGMENTED_TEX[m])
+            tex_rows.append((name, *(cell(r, m) for r in recs)))
+    tex_rows.append((rf"runs in the \num{{{NEES_RUN_LEVEL * 100:g}}}\,\% band of $\chi^2({d})$",
+                     *(latex.text(_in_band(r)) for r in recs)))
+    tex = TexTable(
+        header=("block, metric", *(f"{latex.text(str(r['planner']))} ($n = {int(r['n'])}$)"
+                                   for r in recs)),
+        rows=tuple(tex_rows), rules=tuple(rules),
+        title="The augmented state: the pose block, the map block and the NEES",
+        note=(r"Median and [\num{25} \%, \num{75} \%] over the ok runs; $P$ is the consistent "
+              r"covariance, the pose block's eigenvalues mix \si{\metre\squared} and "
+              r"\si{\radian\squared}; the map block's $\lambda_{\max}$ is of the estimated "
+              r"markers' block of $P$ (actual: of the actual error covariance of the filter "
+              r"used), the area the mean over them of $9\pi\sqrt{\det P_j}$; "
+              r"the NEES is over all $n$ coordinates against the filter's own $P$, inside the "
+              rf"central \num{{{NEES_RUN_LEVEL * 100:g}}}\,\% interval of $\chi^2(n)$ for "
+              rf"about \num{{{NEES_RUN_LEVEL * 100:g}}}\,\% of the runs of a consistent filter"),
+    )
+    return Table(header, tuple(rows), "median [25 %, 75 %] over the ok runs",
+                 name=f"augmented{_suffix(section)}", tex=tex)
 
 
 def verdict(row: Mapping[Any, Any], alpha: float = ALPHA) -> str:
@@ -331,6 +452,13 @@ def _frame_table(frame: pd.DataFrame, caption: str = "") -> Table:
     return Table(tuple(str(c) for c in frame.columns), rows, caption)
 
 
+def _metrics(data: ReportData) -> tuple[str, ...]:
+    """The metrics compared between planners: the headline ones, and the map block's when some
+    grid point estimated markers."""
+    landmarks = any(not s.augmented.empty for s in data.sections)
+    return (*HEADLINE_METRICS, *(LANDMARK_METRICS if landmarks else ()))
+
+
 def _grid_overview(data: ReportData, metric: str) -> Table:
     """Per grid point: the swept values, each planner's median (n), each pair's Holm p."""
     pairs = [(a, b) for i, a in enumerate(data.planners) for b in data.planners[i + 1:]]
@@ -341,8 +469,10 @@ def _grid_overview(data: ReportData, metric: str) -> Table:
         desc = section.describe.set_index("planner")
         comp = section.comparisons[section.comparisons["metric"] == metric]
         cells = [str(section.point), *(num(section.values.get(g)) for g in data.grid_params)]
+        column = f"{metric}_median"
         for p in data.planners:
-            cells.append(f"{num(desc.at[p, f'{metric}_median'])} ({num(desc.at[p, 'n'])})")
+            median = desc.at[p, column] if column in desc else None  # no map at this point
+            cells.append(f"{num(median)} ({num(desc.at[p, 'n'])})")
         for a, b in pairs:
             r = comp[(comp["a"] == a) & (comp["b"] == b)]
             if r.empty:
@@ -420,7 +550,7 @@ def environments_sentence(environments: Sequence[tuple[str, int, str]]) -> str:
             "resume after an upgrade); the statistics are comparable, bit-identity is not.")
 
 
-def _conventions() -> list[Block]:
+def _conventions(dims: Sequence[int] = (STATE_DIM,)) -> list[Block]:
     return [
         Heading("How to read the statistics", 2),
         Paragraph(
@@ -446,12 +576,26 @@ def _conventions() -> list[Block]:
             f"The {CI_LEVEL:.0%} interval of the median difference is a percentile bootstrap "
             f"({BOOTSTRAP_RESAMPLES} independent resamples of each group, fixed seed). Groups "
             f"smaller than {MIN_GROUP} give no test, effect size or interval (–)."),
-        Paragraph(
-            f"NEES: the normalised estimation error squared at t_f against the filter's own P; "
-            f"for a consistent filter n · mean NEES follows χ²({STATE_DIM}n), so the mean "
-            f"should lie in the {NEES_LEVEL:.0%} band of χ²({STATE_DIM}n)/n around "
-            f"{STATE_DIM}."),
+        Paragraph(_nees_convention(dims)),
     ]
+
+
+def _nees_convention(dims: Sequence[int]) -> str:
+    """The NEES paragraph of the conventions, for the state dimensions ``dims`` of the runs."""
+    if list(dims) in ([], [STATE_DIM]):
+        return (f"NEES: the normalised estimation error squared at t_f against the filter's own "
+                f"P; for a consistent filter n · mean NEES follows χ²({STATE_DIM}n), so the mean "
+                f"should lie in the {NEES_LEVEL:.0%} band of χ²({STATE_DIM}n)/n around "
+                f"{STATE_DIM}.")
+    d = _dim_text(dims)
+    listed = ", ".join(str(k) for k in dims)
+    return (f"NEES: the normalised estimation error squared at t_f over every coordinate of "
+            f"the estimated state (the pose and the estimated markers: d = {listed} here) "
+            f"against the filter's own P; for a consistent filter n · mean NEES follows "
+            f"χ²({d}n), so the mean should lie in the {NEES_LEVEL:.0%} band of χ²({d}n)/n "
+            f"around {d}, and a single run's NEES lies in the central {NEES_RUN_LEVEL:.0%} "
+            f"interval of χ²({d}) with probability {NEES_RUN_LEVEL:.0%} (the augmented-state "
+            "table counts the runs that do).")
 
 
 def min_p_ranksum(n_a: int, n_b: int) -> float:
@@ -504,6 +648,10 @@ def _section_blocks(section: Section, level: int) -> list[Block]:
     blocks.append(_table1(section))
     blocks.append(Heading("Medians and interquartile ranges", level + 1))
     blocks.append(_describe(section))
+    if not section.augmented.empty:
+        blocks.append(Heading("The augmented state", level + 1))
+        blocks.append(Paragraph(_augmented_note(section)))
+        blocks.append(_augmented(section))
     if not section.preplanning.empty:
         blocks.append(Heading("Pre-planning and the offline optimum", level + 1))
         blocks.append(Paragraph(
@@ -524,6 +672,33 @@ def _section_blocks(section: Section, level: int) -> list[Block]:
         blocks.append(Heading("Figures", level + 1))
         blocks.extend(Image(f.path, f.caption, f.files) for f in section.figures)
     return blocks
+
+
+def _augmented_note(section: Section) -> str:
+    """What the augmented-state table shows, and which planner makes which block certain."""
+    d = _dim_text(_dims(section.augmented, "state_dim"))
+    text = (f"The estimated state has n = {d} coordinates: the robot's pose (x, y, θ) and the "
+            "estimated markers' positions (the map). Per planner the median [25 %, 75 %] over "
+            "the ok runs of the pose block (λmax of the pose's block of the consistent P, λmin "
+            "of the pose's marginal information), the map block (λmax of the markers' block of "
+            "the consistent P and of the actual error covariance of the filter used, the mean "
+            "area 9π√det P_j of the markers' 3σ ellipses, the RMS of their position errors) "
+            "and the NEES over all n coordinates against the filter's own P, with the "
+            f"central {NEES_RUN_LEVEL:.0%} interval of χ²({d}) and the runs inside it (about "
+            f"{NEES_RUN_LEVEL:.0%} for a consistent filter).")
+    best = []
+    frame = section.augmented
+    for metric in ("cov_lambda_max", "landmark_cov_lambda_max"):
+        values = pd.to_numeric(frame[f"{metric}_median"], errors="coerce").to_numpy(
+            dtype=float, na_value=np.nan)
+        if np.isfinite(values).any():
+            best.append(f"{'pose' if metric == 'cov_lambda_max' else 'map'}: "
+                        f"{frame['planner'].iloc[int(np.nanargmin(values))]}")
+    if best:
+        text += (" Smallest median λmax(P), " + "; ".join(best)
+                 + " (the planner comparisons below say whether the differences are "
+                 "significant).")
+    return text
 
 
 def _ablation_blocks(table: pd.DataFrame) -> list[Block]:
@@ -616,14 +791,14 @@ def document(data: ReportData) -> list[Block]:
         blocks.append(Paragraph(f"{len(data.not_ok)} run(s) did not end ok and are left out of "
                                 "every statistic:"))
         blocks.append(_frame_table(data.not_ok))
-    blocks.extend(_conventions())
+    blocks.extend(_conventions(sorted({d for s in data.sections for d in _dims(s.nees, "dim")})))
     if data.has_grid:
         blocks.append(Heading("Parameter grid", 2))
         blocks.append(Paragraph(
             "The paper conjectures that OG degrades as the actuation noise grows. Per grid "
             "point: each planner's median, and per pair the median difference with its "
             "Holm-adjusted rank-sum p in brackets."))
-        for metric in HEADLINE_METRICS:
+        for metric in _metrics(data):
             blocks.append(Heading(METRIC_LABELS[metric], 3))
             blocks.append(_grid_overview(data, metric))
         blocks.extend(Image(f.path, f.caption, f.files) for f in data.trends)
@@ -800,6 +975,7 @@ def _section_json(section: Section) -> dict[str, Any]:
         "paper_table1": paper,
         "describe": section.describe,
         "nees": section.nees,
+        "augmented": section.augmented,
         "preplanning": section.preplanning,
         "comparisons": section.comparisons,
         "figures": [f.path for f in section.figures],
@@ -815,7 +991,7 @@ def to_json(data: ReportData, paths: Mapping[str, Any] | None = None) -> dict[st
         "name": data.name,
         "results_dir": data.root,
         "planners": list(data.planners),
-        "metrics": list(HEADLINE_METRICS),
+        "metrics": list(_metrics(data)),
         "grid_params": list(data.grid_params),
         "counts": data.counts,
         "not_ok": data.not_ok,
@@ -835,6 +1011,7 @@ def to_json(data: ReportData, paths: Mapping[str, Any] | None = None) -> dict[st
             "bootstrap": f"percentile, {BOOTSTRAP_RESAMPLES} resamples, SeedSequence(0)",
             "ci_level": CI_LEVEL,
             "nees_level": NEES_LEVEL,
+            "nees_run_level": NEES_RUN_LEVEL,
             "alpha": ALPHA,
         },
         "manifest": data.manifest,

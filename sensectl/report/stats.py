@@ -20,6 +20,10 @@ Conventions (also printed in the report):
   independently, :data:`BOOTSTRAP_RESAMPLES` times, from ``default_rng(SeedSequence(0))``:
   the same inputs always give the same interval.
 - Groups smaller than :data:`MIN_GROUP` give NaN for tests, effect sizes and intervals.
+- The NEES of a run is over its whole state, n = ``state_dim`` (3 for the pose, 2 more per
+  estimated marker): the mean of k runs is checked against chi2(sum of their n) / k, a single run
+  against the central :data:`NEES_RUN_LEVEL` interval of chi2(n). The map block's metrics
+  (:data:`LANDMARK_METRICS`) are compared and tabulated only when some run estimated markers.
 """
 
 from __future__ import annotations
@@ -54,7 +58,21 @@ LOWER_IS_BETTER: dict[str, bool] = {
     "actual_cov_lambda_max": True,
     "actual_cov_trace": True,
     "info_lambda_min": False,
+    "landmark_cov_lambda_max": True,
+    "actual_landmark_cov_lambda_max": True,
+    "landmark_area_3sigma": True,
+    "landmark_err_rms": True,
 }
+#: Metrics of the map block (the estimated markers' positions), NaN without estimated markers:
+#: λmax of its block of the consistent and of the actual covariance [m²], the mean area of the
+#: markers' 3σ ellipses [m²] (of the consistent P) and the RMS of their position errors [m];
+#: compared between planners (besides :data:`HEADLINE_METRICS`) when a folder has them.
+LANDMARK_METRICS: tuple[str, ...] = (
+    "landmark_cov_lambda_max",
+    "actual_landmark_cov_lambda_max",
+    "landmark_area_3sigma",
+    "landmark_err_rms",
+)
 #: Axis and table labels of the metrics.
 METRIC_LABELS: dict[str, str] = {
     "cov_lambda_max": "λmax(P(tf)), consistent",
@@ -65,6 +83,10 @@ METRIC_LABELS: dict[str, str] = {
     "nees": "NEES(tf)",
     "energy": "energy",
     "wall_s": "wall time [s]",
+    "landmark_cov_lambda_max": "λmax(P_map(tf)) [m²], consistent",
+    "actual_landmark_cov_lambda_max": "λmax(P_map(tf)) [m²], actual",
+    "landmark_area_3sigma": "mean 3σ ellipse area [m²]",
+    "landmark_err_rms": "landmark error, RMS [m]",
 }
 #: Smallest group (or number of non-zero paired differences) a test or interval is computed for.
 MIN_GROUP = 2
@@ -72,8 +94,23 @@ BOOTSTRAP_RESAMPLES = 2000
 CI_LEVEL = 0.95
 #: Two-sided probability mass of the NEES consistency band.
 NEES_LEVEL = 0.99
-#: Dimension of the estimated state (x, y, theta): the expected NEES of a consistent filter.
+#: Dimension of the robot's pose (x, y, theta): the state of the paper, and of every run that
+#: estimates no marker (the expected NEES of a consistent filter). Each run's summary says its
+#: own n (``state_dim``: 3 + 2 per estimated marker).
 STATE_DIM = 3
+#: Probability mass of the per-run NEES band of the augmented-state table: the central
+#: ``NEES_RUN_LEVEL`` interval of chi2(n), n the run's state dimension.
+NEES_RUN_LEVEL = 0.95
+#: Columns of :func:`augmented_table` besides each metric's median and quartiles.
+AUGMENTED_COLUMNS: tuple[str, ...] = (
+    "planner", "n", "state_dim", "nees_band_low", "nees_band_high", "nees_runs", "nees_inside",
+    "nees_fraction",
+)
+#: Metrics of :func:`augmented_table` in its order: the pose block, the map block, the whole
+#: state (the NEES over all n coordinates).
+AUGMENTED_METRICS: tuple[str, ...] = (
+    "cov_lambda_max", "info_lambda_min", *LANDMARK_METRICS, "nees",
+)
 
 #: Columns of ``stats.csv`` (a grid adds ``point`` and the swept parameters in front).
 STATS_COLUMNS: tuple[str, ...] = (
@@ -272,19 +309,81 @@ class NeesCheck:
         return bool(self.low <= self.mean <= self.high)
 
 
-def nees_check(values: ArrayLike, dim: int = STATE_DIM, level: float = NEES_LEVEL) -> NeesCheck:
+def nees_check(values: ArrayLike, dim: int | ArrayLike = STATE_DIM,
+               level: float = NEES_LEVEL) -> NeesCheck:
     """NEES consistency check: n * mean(NEES) ~ chi2(dim * n) for a consistent filter.
 
     Returns the mean of the finite values and the two-sided ``level`` band
-    ``[chi2.ppf(tail, dim n) / n, chi2.ppf(1 - tail, dim n) / n]``.
+    ``[chi2.ppf(tail, dim n) / n, chi2.ppf(1 - tail, dim n) / n]``. ``dim`` is the state
+    dimension of every run, or one per value (shape (k,) as ``values``): the sum of independent
+    chi2(d_i) is chi2(sum d_i), so the band is that of chi2(sum d_i) / n over the finite values.
     """
-    v = finite(values)
+    raw = pd.to_numeric(pd.Series(np.ravel(values)), errors="coerce").to_numpy(
+        dtype=float, na_value=np.nan)
+    dims = np.broadcast_to(np.asarray(dim, dtype=float), raw.shape)
+    good = np.isfinite(raw)
+    v = raw[good]
     n = int(v.size)
     if n == 0:
         return NeesCheck(0, float("nan"), float("nan"), float("nan"))
     tail = (1.0 - level) / 2.0
-    low, high = sps.chi2.ppf([tail, 1.0 - tail], dim * n) / n
+    low, high = sps.chi2.ppf([tail, 1.0 - tail], float(dims[good].sum())) / n
     return NeesCheck(n, float(v.mean()), float(low), float(high))
+
+
+def state_dims(frame: pd.DataFrame) -> FloatArray:
+    """Each row's state dimension n, shape (len(frame),): its ``state_dim``, or
+    :data:`STATE_DIM` where the column is missing, not finite or below it (a folder written
+    before the state could grow)."""
+    if "state_dim" not in frame:
+        return np.full(len(frame), float(STATE_DIM))
+    d = pd.to_numeric(frame["state_dim"], errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+    return np.where(np.isfinite(d) & (d >= STATE_DIM), d, float(STATE_DIM))
+
+
+def has_landmarks(frame: pd.DataFrame) -> bool:
+    """True when some run of ``frame`` estimated markers: a state dimension above
+    :data:`STATE_DIM` and a finite ``landmark_cov_lambda_max``."""
+    if "landmark_cov_lambda_max" not in frame or not len(frame):
+        return False
+    return bool((state_dims(frame) > STATE_DIM).any()
+                and finite(frame["landmark_cov_lambda_max"]).size)
+
+
+def compared_metrics(frame: pd.DataFrame) -> tuple[str, ...]:
+    """The metrics :func:`compare` tests between planners on ``frame``: the headline ones, and
+    the map block's (:data:`LANDMARK_METRICS`) when some run estimated markers."""
+    return (*HEADLINE_METRICS, *(LANDMARK_METRICS if has_landmarks(frame) else ()))
+
+
+def described_metrics(frame: pd.DataFrame) -> tuple[str, ...]:
+    """The metrics :func:`describe` summarises on ``frame``: :data:`DESCRIBE_METRICS`, and the
+    map block's when some run estimated markers (the grid overview's medians)."""
+    return (*DESCRIBE_METRICS, *(LANDMARK_METRICS if has_landmarks(frame) else ()))
+
+
+def nees_in_band(values: ArrayLike, dims: ArrayLike,
+                 level: float = NEES_RUN_LEVEL) -> tuple[int, int]:
+    """How many single NEES values lie in the central ``level`` interval of chi2(d) of their
+    own state dimension d: (inside, finite values).
+
+    Parameters
+    ----------
+    values : array_like, shape (k,), the runs' NEES(t_f) (non-finite ones are not counted)
+    dims : array_like, shape (k,), each run's state dimension
+    """
+    v = pd.to_numeric(pd.Series(np.ravel(values)), errors="coerce").to_numpy(
+        dtype=float, na_value=np.nan)
+    d = np.asarray(dims, dtype=float).ravel()
+    if v.shape != d.shape:
+        raise ValueError(f"NEES values and dimensions differ in shape: {v.shape} vs {d.shape}")
+    good = np.isfinite(v) & np.isfinite(d)
+    if not good.any():
+        return 0, 0
+    tail = (1.0 - level) / 2.0
+    low, high = sps.chi2.ppf(tail, d[good]), sps.chi2.ppf(1.0 - tail, d[good])
+    inside = (v[good] >= low) & (v[good] <= high)
+    return int(inside.sum()), int(good.sum())
 
 
 def median_row(frame: pd.DataFrame, metric: str) -> Any:
@@ -363,16 +462,65 @@ def preplanning_table(frame: pd.DataFrame, planners: Sequence[str]) -> pd.DataFr
     return pd.DataFrame(rows, columns=list(PREPLANNING_COLUMNS))
 
 
+def _common_dim(dims: FloatArray) -> float:
+    """The state dimension all of ``dims`` share; NaN when they differ or there is none."""
+    unique = np.unique(dims)
+    return float(unique[0]) if unique.size == 1 else float("nan")
+
+
 def nees_table(frame: pd.DataFrame, planners: Sequence[str]) -> pd.DataFrame:
-    """:func:`nees_check` per planner: ``planner, n, nees_mean, band_low, band_high, within``."""
+    """:func:`nees_check` per planner, each run at its own state dimension (``state_dim``,
+    :func:`state_dims`): ``planner, n, dim, nees_mean, band_low, band_high, within``; ``dim`` is
+    the planner's runs' common n (NaN if they differ or it has no run with a NEES)."""
     rows = []
     for planner in planners:
-        check = nees_check(frame.loc[frame["planner"] == planner, "nees"]
-                           if "nees" in frame else np.empty(0))
-        rows.append({"planner": planner, "n": check.n, "nees_mean": check.mean,
+        sub = frame[frame["planner"] == planner]
+        values = (pd.to_numeric(sub["nees"], errors="coerce").to_numpy(float, na_value=np.nan)
+                  if "nees" in sub else np.full(len(sub), np.nan))
+        dims = state_dims(sub)
+        check = nees_check(values, dims)
+        rows.append({"planner": planner, "n": check.n,
+                     "dim": _common_dim(dims[np.isfinite(values)]), "nees_mean": check.mean,
                      "band_low": check.low, "band_high": check.high, "within": check.within})
-    return pd.DataFrame(rows, columns=["planner", "n", "nees_mean", "band_low", "band_high",
-                                       "within"])
+    return pd.DataFrame(rows, columns=["planner", "n", "dim", "nees_mean", "band_low",
+                                       "band_high", "within"])
+
+
+def augmented_table(frame: pd.DataFrame, planners: Sequence[str]) -> pd.DataFrame:
+    """The state's blocks per planner, for runs that estimate markers (empty without them).
+
+    One row per planner: ``planner, n`` (its runs), ``state_dim`` (their common n, NaN if they
+    differ), the median and quartiles of each of :data:`AUGMENTED_METRICS` (the pose block's
+    λmax(P) and λmin(P⁻¹), the map block's λmax of the consistent and of the actual P [m²],
+    mean 3σ ellipse area [m²] and error RMS [m], the NEES over all n coordinates; columns as
+    :func:`describe`'s), and the per-run
+    NEES check: the central :data:`NEES_RUN_LEVEL` interval of chi2(n) (``nees_band_low``,
+    ``nees_band_high``: NaN when the dimensions differ), how many runs have a finite NEES
+    (``nees_runs``), how many of those lie in the interval of their own n (``nees_inside``) and
+    the fraction (``nees_fraction``; a consistent filter puts about ``NEES_RUN_LEVEL`` there).
+    """
+    if not has_landmarks(frame):
+        return pd.DataFrame()
+    desc = describe(frame, planners, AUGMENTED_METRICS).set_index("planner")
+    tail = (1.0 - NEES_RUN_LEVEL) / 2.0
+    rows = []
+    for planner in planners:
+        sub = frame[frame["planner"] == planner]
+        values = (pd.to_numeric(sub["nees"], errors="coerce").to_numpy(float, na_value=np.nan)
+                  if "nees" in sub else np.full(len(sub), np.nan))
+        dims = state_dims(sub)
+        dim = _common_dim(dims)
+        inside, counted = nees_in_band(values, dims)
+        low, high = ((float(sps.chi2.ppf(tail, dim)), float(sps.chi2.ppf(1.0 - tail, dim)))
+                     if math.isfinite(dim) else (math.nan, math.nan))
+        row: dict[str, Any] = {
+            "planner": planner, "n": int(len(sub)), "state_dim": dim, "nees_band_low": low,
+            "nees_band_high": high, "nees_runs": counted, "nees_inside": inside,
+            "nees_fraction": inside / counted if counted else math.nan}
+        row.update({str(k): v for k, v in desc.loc[planner].drop("n").items()})
+        rows.append(row)
+    metric_columns = [f"{m}_{q}" for m in AUGMENTED_METRICS for q in ("median", "q25", "q75")]
+    return pd.DataFrame(rows, columns=[*AUGMENTED_COLUMNS, *metric_columns])
 
 
 def _median(v: FloatArray) -> float:

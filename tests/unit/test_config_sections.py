@@ -63,6 +63,9 @@ DERIVED: dict[str, dict[str, set[str]]] = {
         "noise": {"sensing.measurement_noise"},
         "scale": {"sensing.measurement_noise"},
         "keep_out": {"sensing.keep_out"},
+        "estimated": {"sensing.estimated"},
+        "prior": {"sensing.prior"},
+        "prior_scale": {"sensing.prior"},
     },
     "actuation": {
         "noise": {"sensing.actuation_noise"},
@@ -86,7 +89,7 @@ def test_every_section_is_copied_or_derived() -> None:
 def test_every_field_reaches_the_config(section: str, name: str) -> None:
     """A changed value in any field of any section changes the run configuration, there and
     only there: the config field of the same name, or the sensing fields of :data:`DERIVED`."""
-    base = parse_scenario({"name": "x"})
+    base = parse_scenario({"name": "x", "markers": {"prior": [0.5]}})  # lets a marker be estimated
     scenario, _ = _changed(base, section, name)
     expected = DERIVED[section][name] if section in DERIVED else {f"{section}.{name}"}
     assert _differences(base.to_config(), scenario.to_config()) == expected
@@ -120,6 +123,8 @@ def _other_values(value: object, annotation: object) -> list[object]:
         element = typing.get_args(annotation)[0]
         choice = _choices(element)[-1]
         return [[choice] * k for k in range(1, 5)]
+    if typing.get_origin(annotation) is typing.Literal:  # every other option, in order
+        return [c for c in typing.get_args(annotation) if c != value]
     return [_another_value(value, annotation, factor) for factor in (2.0, 0.5)]
 
 
@@ -128,6 +133,8 @@ def _choices(annotation: object) -> tuple[object, ...]:
     sensor registry validates)."""
     if annotation is SensorModel:
         return SENSOR_NAMES
+    if typing.get_origin(annotation) is typing.Annotated and typing.get_args(annotation)[0] is bool:
+        return (False, True)  # a flag (markers.estimated)
     return typing.get_args(annotation)
 
 

@@ -35,7 +35,7 @@ SIX_DIGITS_RTOL = 1e-5
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 SHIPPED = ("table1", "fig2", "quick", "noise-sweep", "ablation", "sensors", "criteria",
-           "paper-assumptions")
+           "paper-assumptions", "active-slam")
 
 
 def table1_dict() -> dict[str, Any]:
@@ -439,6 +439,23 @@ MISTAKES: list[tuple[str, str | dict[str, Any], Any, list[str]]] = [
      ["sweep.\"path.degree\"[1]: expected an integer, got 'four'"]),
     ("sweep-duplicate-value", "sweep", {"actuation.scale": [1, 1.0]},
      ['sweep."actuation.scale": duplicate value 1.0']),
+    ("estimated-wrong-length", {"markers.estimated": [True], "markers.prior": [1.0]}, None,
+     ["markers.estimated: expected 2 flags (one per marker) or none, got 1"]),
+    ("estimated-not-a-flag", "markers.estimated", [1, 0],
+     ["markers.estimated[0]: expected true or false, got 1",
+      "markers.estimated[1]: expected true or false, got 0"]),
+    ("estimated-without-prior", "markers.estimated", [True, False],
+     ["markers.prior: required when a marker is estimated: the prior variance [m^2] of its "
+      "coordinates"]),
+    ("prior-not-positive", {"markers.estimated": [True, False], "markers.prior": [0.5, 0.0]},
+     None, ["markers.prior[1]: must be > 0"]),
+    ("prior-wrong-length", {"markers.estimated": [True, False], "markers.prior": [1, 1, 1]},
+     None, ["markers.prior: expected one value or 2 (one per marker), got 3"]),
+    ("objective-empty-block", "planner.objective", "landmarks",
+     ["planner.objective: 'landmarks' measures the estimated markers, but markers.estimated "
+      "flags none"]),
+    ("objective-unknown", "planner.objective", "map",
+     ["planner.objective: must be 'robot', 'landmarks', 'calibration' or 'full', got 'map'"]),
     ("sweep-bad-grid-point", "sweep", {"planner.period": [0.01, 0.015]},
      ["sweep: grid point p001 (planner.period=0.015): planner.period: must be a positive "
       "integer multiple of simulation.dt (0.01 s), got 0.015 s"]),
@@ -452,6 +469,18 @@ def test_mistake_gives_one_precise_line(
 ) -> None:
     data = with_values(path) if isinstance(path, dict) else with_value(path, value)
     assert problems_of(data) == expected
+
+
+def test_the_augmented_state_can_be_swept() -> None:
+    """A sweep over the prior's scale and the objective: each grid point's configuration has
+    its values (the prior a list, so its scale is what is swept)."""
+    data = load_scenario(SCENARIOS / "active-slam.toml").resolved()
+    data["sweep"] = {"markers.prior_scale": [0.25, 1.0], "planner.objective": ["robot", "full"]}
+    points = parse_scenario(data).grid_points()
+    configs = [point.to_config() for _, _, point in points]
+    assert [c.sensing.prior[2] for c in configs] == [0.25, 0.25, 1.0, 1.0]
+    assert [c.planner.objective for c in configs] == ["robot", "full", "robot", "full"]
+    assert {c.sensing.landmarks for c in configs} == {(2, 3, 4)}
 
 
 def test_valid_edge_values_pass() -> None:

@@ -22,9 +22,9 @@ information kernels call :func:`measurement_row` with a marker's code; :func:`in
 assembles, at one point of a path, the measurement information I = H^T R^-1 H (3 x 3, eq. 7)
 and its derivatives dI/dq_j, whatever the models, so the kernels need no change for a new one.
 
-The next step of the paper's future work -- markers whose positions are estimated, the state
-growing to 3 + 2m -- fits the same interface with a row that also returns dh/dm_k (= -dh/dp for
-every model here) and kernels over n(n+1)/2 unique entries (today six).
+Markers whose positions are estimated (the augmented state of :mod:`sensectl.core.kernels.
+state`, the paper's future work) use the same rows: every model here measures the pose against
+p - m, so dh/dm = -dh/dp and a landmark's columns of H are minus its position columns.
 """
 
 from __future__ import annotations
