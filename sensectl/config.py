@@ -72,6 +72,9 @@ class SensingConfig:
     estimated: tuple[bool, ...] = ()
     # per marker [m^2]: the prior variance of each coordinate of an estimated marker
     prior: tuple[float, ...] = ()
+    # (d0 [m], k): every row's noise grows with the distance d to its marker,
+    # R(q) = R (1 + d^2 / d0^2)^k; k = 0 is constant noise (the paper's)
+    noise_growth: tuple[float, float] = (1.0, 0.0)
 
     @property
     def landmarks(self) -> tuple[int, ...]:

@@ -51,7 +51,7 @@ from sensectl.scenario_errors import (
     _rules_error,
     _show,
 )
-from sensectl.scenario_grid import check_sweep, grid, point_data
+from sensectl.scenario_grid import SWEEPABLE_NESTED, check_sweep, grid, point_data
 from sensectl.scenario_sections import (
     _DEFAULTS,
     _SECTIONS,
@@ -244,7 +244,8 @@ class Scenario(BaseModel):
                 measurement_noise=tuple(tuple(m.scale * x for x in n) if isinstance(n, tuple)
                                         else m.scale * n for n in m.noise),
                 actuation_noise=(a.scale * a.noise[0], a.scale * a.noise[1]),
-                estimated=tuple(m.estimated), prior=m.resolved_priors()),
+                estimated=tuple(m.estimated), prior=m.resolved_priors(),
+                noise_growth=(m.noise_growth.distance, m.noise_growth.exponent)),
             **{name: _copy_section(getattr(self, name), config_type)
                for name, config_type in CONFIG_SECTIONS.items()},
         )
@@ -272,6 +273,8 @@ class Scenario(BaseModel):
             elif (len(parts) == 2 and parts[0] in _SECTIONS
                   and parts[1] in _SECTIONS[parts[0]].model_fields):
                 data[parts[0]][parts[1]] = value
+            elif len(parts) == 3 and path in SWEEPABLE_NESTED:
+                data[parts[0]][parts[1]][parts[2]] = value
             else:
                 unknown.append(f"{path}: unknown parameter")
         if unknown:

@@ -14,7 +14,7 @@ import itertools
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, cast, get_origin
 
-from pydantic import TypeAdapter, ValidationError
+from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from sensectl.scenario_errors import Loc, _error_problems, _rules_error, _show
 from sensectl.scenario_sections import _SECTIONS
@@ -34,6 +34,11 @@ def _scalar_adapters() -> tuple[dict[str, TypeAdapter[Any]], frozenset[str]]:
                 continue
             if get_origin(info.annotation) in (tuple, list):
                 lists.add(path)
+            elif isinstance(info.annotation, type) and issubclass(info.annotation, BaseModel):
+                # a nested table (markers.noise_growth): each of its fields, one level down
+                for sub, sub_info in info.annotation.model_fields.items():
+                    nested = cast(Any, Annotated)[(sub_info.annotation, *sub_info.metadata)]
+                    scalars[f"{path}.{sub}"] = TypeAdapter(nested)
             else:
                 annotation: Any = info.annotation
                 if info.metadata:  # the field's constraints (Strict, Gt, ...) travel along
@@ -44,6 +49,8 @@ def _scalar_adapters() -> tuple[dict[str, TypeAdapter[Any]], frozenset[str]]:
 
 
 _SCALAR_ADAPTERS, _LIST_PATHS = _scalar_adapters()
+#: The sweepable fields of nested tables, ``section.table.field`` (also ``--set`` paths).
+SWEEPABLE_NESTED = frozenset(p for p in _SCALAR_ADAPTERS if p.count(".") == 2)
 
 
 def check_sweep(sweep: dict[str, list[Any]]) -> dict[str, list[Any]]:
@@ -59,6 +66,9 @@ def check_sweep(sweep: dict[str, list[Any]]) -> dict[str, list[Any]]:
                           "cannot be swept (it names the run, its seeds or its planners)")
             elif key in _LIST_PATHS:
                 reason = "is a list; only scalar parameters can be swept"
+            elif any(p.startswith(key + ".") for p in SWEEPABLE_NESTED):
+                fields = ", ".join(sorted(p for p in SWEEPABLE_NESTED if p.startswith(key + ".")))
+                reason = f"is a table; sweep its fields ({fields})"
             else:
                 reason = "unknown parameter (expected a dotted path such as actuation.scale)"
             problems.append(((key,), reason))
@@ -102,6 +112,9 @@ def point_data(resolved: dict[str, Any], values: Mapping[str, Any]) -> dict[str,
     place) with an empty ``sweep`` and one grid point's ``{"section.field": value}`` applied."""
     resolved["sweep"] = {}
     for path, value in values.items():
-        section, field_name = path.split(".")
-        resolved[section][field_name] = value
+        section, field_name, *sub = path.split(".")
+        if sub:  # a field of a nested table (markers.noise_growth.exponent)
+            resolved[section][field_name][sub[0]] = value
+        else:
+            resolved[section][field_name] = value
     return resolved

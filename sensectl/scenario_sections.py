@@ -152,6 +152,23 @@ NoiseEntry = Annotated[
 ]
 
 
+class NoiseGrowth(BaseModel):
+    """``[markers] noise_growth = {distance = d0, exponent = k}``: measurement noise that grows
+    with the distance d to the marker, R(q) = R (1 + d^2 / d0^2)^k (every row of every marker;
+    a range-bearing marker's two rows alike)."""
+
+    model_config = _SECTION_CONFIG
+
+    distance: PositiveReal = Field(
+        default=_DEFAULTS.sensing.noise_growth[0],
+        description="d0 [m] (> 0): the distance at which the noise intensity has grown by "
+                    "2^k.")
+    exponent: NonNegativeReal = Field(
+        default=_DEFAULTS.sensing.noise_growth[1],
+        description="k (>= 0, dimensionless): 0 is constant noise (the paper's), 1 an "
+                    "intensity growing as d^2 far away (a standard deviation growing as d).")
+
+
 class MarkersSection(BaseModel):
     """``[markers]``: fixed markers and how each is measured.
 
@@ -215,6 +232,12 @@ class MarkersSection(BaseModel):
         description="Prior variance [m^2] (> 0) of each coordinate of an estimated marker's "
                     "position: one value for all, or one per marker (a known marker's entry "
                     "is not used). Required when a marker is estimated.")
+    noise_growth: NoiseGrowth = Field(
+        default_factory=NoiseGrowth,
+        description="Noise that grows with the distance d to the marker: R(q) = R (1 + d^2 / "
+                    "d0^2)^k, {distance = d0 [m], exponent = k}; the EKF, the simulated "
+                    "measurements and every planner's measure use R(q). k = 0 (the default): "
+                    "constant noise, the paper's.")
     prior_scale: PositiveReal = Field(
         default=1.0,
         description="Factor multiplying every prior variance (> 0, dimensionless). Handy to "

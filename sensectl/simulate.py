@@ -129,6 +129,7 @@ class Loop:
                 dt=config.simulation.dt, T=problem.T, T_inv=problem.T_inv, M=problem.M,
                 markers=problem.markers, models=problem.information.models, R=problem.R,
                 R_chol=R_chol, V=problem.V, V_chol=V_chol, V_filter=V_filter,
+                growth=problem.information.growth,
             ),
             landmarks=np.ascontiguousarray(landmarks, dtype=np.float64).reshape(-1, 2),
         )

@@ -55,6 +55,10 @@ class PathModel:
     slots : (m,) each row's landmark slot j (its marker's position is the state's entries
         3 + 2j, 4 + 2j, and ``markers`` holds its current estimate), -1 for a known marker;
         () none: the paper's n = 3. Rows of one marker share its slot.
+    growth : (m, 2) each row's noise growth (d0 [m], k), R_a(q) = R_a (1 + d_a^2 / d0^2)^k
+        with d_a the distance to its marker; None: constant noise (the paper's). The rows are
+        then whitened (``sensors.reference_rows``): H^T R(q)^-1 H is the information of the
+        rows H / s at the constant R, s = (1 + d^2 / d0^2)^(k/2).
     """
 
     markers: FloatArray
@@ -63,6 +67,7 @@ class PathModel:
     speed: float
     models: tuple[int, ...] | None = None
     slots: tuple[int, ...] = ()
+    growth: FloatArray | None = None
 
     @property
     def codes(self) -> tuple[int, ...]:
@@ -128,7 +133,7 @@ def state_rows(q: FloatArray, model: PathModel) -> tuple[FloatArray, FloatArray,
     landmark has minus its position columns in the landmark's (h depends on p - l), so have
     their derivatives.
     """
-    h, H3, dH3 = sensors.reference_rows(q, model.markers, model.codes)
+    h, H3, dH3 = sensors.reference_rows(q, model.markers, model.codes, model.growth)
     m = model.markers.shape[0]
     H = np.zeros((m, model.n))
     dH = np.zeros((m, model.n, 3))

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from sensectl.core._jit import jit
 from sensectl.core.angles import wrap
 from sensectl.core.bspline import basis_derivatives
-from sensectl.core.sensors import is_angle, measurement_row
+from sensectl.core.sensors import is_angle, measurement_row, noise_scale
 from sensectl.core.types import FloatArray
 from sensectl.core.unicycle import _arc
 
@@ -207,6 +207,7 @@ class StepSpec(NamedTuple):
     V: FloatArray  # (2, 2) the true actuation-noise intensity
     V_chol: FloatArray  # (2, 2) a factor F F^T = V
     V_filter: FloatArray  # (2, 2) what the filter assumes
+    growth: FloatArray  # (m, 2) each row's noise growth (d0 [m], k): R(q) = S R S (grow_noise)
 
 
 class StepState(NamedTuple):
@@ -270,6 +271,31 @@ def flat_inputs(
 
 
 @jit
+def grow_noise(growth: FloatArray, true_markers: FloatArray, est_markers: FloatArray,
+               q_true: FloatArray, q_est: FloatArray, nu: FloatArray, R_step: FloatArray) -> None:
+    """Noise that grows with the distance to each row's marker, in place: R(q) = S(q) R S(q),
+    S = diag(s_a), s_a = (1 + d_a^2 / d0_a^2)^(k_a / 2) (:func:`sensectl.core.sensors.
+    noise_scale`). The truth's draw nu (m,) (chol(R) xi / sqrt(h)) becomes S(q_true) nu, a draw
+    of R(q_true) / h, at the true markers; the filter's R_step (m, m) = R / h becomes S(q_est)
+    R_step S(q_est), at the markers it believes in. Nothing changes when every k is 0."""
+    m = growth.shape[0]
+    grows = False
+    for a in range(m):
+        if growth[a, 1] != 0.0:
+            grows = True
+    if not grows:
+        return
+    s_est = np.empty(m)
+    for a in range(m):
+        d0, k = growth[a, 0], growth[a, 1]
+        nu[a] *= noise_scale(q_true[0], q_true[1], true_markers[a, 0], true_markers[a, 1], d0, k)
+        s_est[a] = noise_scale(q_est[0], q_est[1], est_markers[a, 0], est_markers[a, 1], d0, k)
+    for a in range(m):
+        for b in range(m):
+            R_step[a, b] *= s_est[a] * s_est[b]
+
+
+@jit
 def step(
     ctrl: FloatArray, spec: StepSpec, state: StepState, xi_w: FloatArray, xi_z: FloatArray
 ) -> StepResult:
@@ -308,6 +334,7 @@ def step(
     P_pred = _predict(P, F, Q_filter)
     P_cons_pred = _predict(P_cons, F, Q_true)
     P_act_pred = _predict(P_act, F, Q_true)
+    grow_noise(spec.growth, markers, markers, q_next, mean_pred, nu, R_step)
     # measurement and update: z from the truth, H and the innovation at the prediction
     H = np.zeros((m, 3))
     innovation = np.empty(m)

@@ -64,6 +64,7 @@ from sensectl.core.loop_step import (
     _sym,
     finite,
     flat_inputs,
+    grow_noise,
 )
 from sensectl.core.sensors import is_angle, measurement_row
 from sensectl.core.types import FloatArray
@@ -210,6 +211,24 @@ def _joseph_n(P: FloatArray, H: FloatArray, R_step: FloatArray, K: FloatArray) -
 
 
 @jit
+def row_markers(markers: FloatArray, slots: IntArray, landmarks: FloatArray, mean: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """Each row's marker as the truth has it (landmarks[slot] for an estimated one) and as the
+    filter believes it (mean[3 + 2 slot : 5 + 2 slot]), both (m, 2); a known marker's own
+    position in both."""
+    true_markers = markers.copy()
+    est_markers = markers.copy()
+    for i in range(markers.shape[0]):
+        slot = slots[i]
+        if slot >= 0:
+            true_markers[i, 0] = landmarks[slot, 0]
+            true_markers[i, 1] = landmarks[slot, 1]
+            est_markers[i, 0] = mean[POSE + 2 * slot]
+            est_markers[i, 1] = mean[POSE + 2 * slot + 1]
+    return true_markers, est_markers
+
+
+@jit
 def measure_n(
     models: IntArray, markers: FloatArray, slots: IntArray, landmarks: FloatArray,
     q_pose: FloatArray, mean: FloatArray, nu: FloatArray,
@@ -311,6 +330,8 @@ def step_n(
     P_cons_pred = _predict_n(P_cons, F_pose, Q_true)
     P_act_pred = _predict_n(P_act, F_pose, Q_true)
     # measurement and update: z from the truth, H and the innovation at the prediction
+    true_markers, est_markers = row_markers(markers, slots, landmarks, mean_pred)
+    grow_noise(spec.growth, true_markers, est_markers, q_next, mean_pred, nu, R_step)
     ok_z, z, innovation, H = measure_n(models, markers, slots, landmarks, q_next, mean_pred, nu)
     if not ok_z:
         return StepResult(SINGULAR_MEASUREMENT, h, speed_s, 0.0, u, z, state)

@@ -29,7 +29,8 @@ class ProblemData:
     intensity; T (2, 2) the wheel matrix; M (2, 2) the energy weight; speed v [m/s];
     energy_budget E_bar; slots (m,) each row's landmark slot (-1 a known marker; None: no
     marker is estimated, n = 3) and block, the states the measure makes certain
-    (:func:`objective_block`; None: the pose's).
+    (:func:`objective_block`; None: the pose's); growth (m, 2) each row's noise growth
+    (d0 [m], k), R_a(q) = R_a (1 + d_a^2 / d0^2)^k (None: constant noise).
     """
 
     markers: FloatArray
@@ -43,6 +44,7 @@ class ProblemData:
     keep_out: float = 0.0
     slots: IntArray | None = None
     block: IntArray | None = None
+    growth: FloatArray | None = None
 
 
 def objective_block(objective: str, n: int) -> IntArray:
@@ -168,6 +170,8 @@ class PlanningProblem:
             slots=slots,
             block=(None if slots is None else objective_block(
                 config.planner.objective, 3 + 2 * landmarks.size)),
+            growth=np.tile(np.asarray(config.sensing.noise_growth, dtype=float),
+                           (row_codes.size, 1)),
         )
         return PlanningProblem.assemble(data, n_ctrl=path.control_points, degree=path.degree,
                                         cfg=config.planner)
@@ -178,7 +182,8 @@ class PlanningProblem:
                            keep_out=self.keep_out, R=self.R, V=self.V, T=self.T, M=self.M,
                            speed=self.speed, energy_budget=self.energy_budget,
                            slots=None if self.state is None else self.state.slots,
-                           block=None if self.state is None else self.state.block)
+                           block=None if self.state is None else self.state.block,
+                           growth=self.information.growth)
 
     @staticmethod
     def assemble(data: ProblemData, *, n_ctrl: int, degree: int,
@@ -200,6 +205,8 @@ class PlanningProblem:
             speed=float(data.speed),
             n_steps=cfg.horizon_steps,
             mu=float(cfg.schatten_mu),
+            growth=(np.tile([1.0, 0.0], (markers.shape[0], 1)) if data.growth is None
+                    else np.ascontiguousarray(data.growth, dtype=np.float64).reshape(-1, 2)),
         )
         law = kernels.LawSettings(
             T_inv=np.asarray(np.linalg.solve(T, np.eye(2)), dtype=np.float64),

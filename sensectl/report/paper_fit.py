@@ -11,7 +11,8 @@ distances to the paper's Table I (:data:`sensectl.report.stats.PAPER_TABLE1`):
   on average. The ranking uses it.
 * ``endpoint_rms`` [m]: the root mean square over the two planners of the distance between our
   median final position and the paper's q(t_f), where the paper's paths end (near the markers,
-  x ~ -2.5) rather than how informative they are.
+  x ~ -2.5) rather than how informative they are; ``endpoint_rank`` ranks the points by it
+  (1: the closest end).
 
 :func:`paths_figure` draws the closest points' runs beside the paper's final positions;
 :func:`endpoint_study` asks, under the folder's base assumptions, how much information a path
@@ -41,7 +42,8 @@ PLANNERS = ("cre", "og")
 LAMBDAS = ("info_lambda_min", "info_lambda_max")
 COLUMNS = (
     "point", "cre_lambda_min", "cre_lambda_max", "og_lambda_min", "og_lambda_max", "ratio",
-    "cre_marker_distance", "og_marker_distance", "lambda_log_rms", "endpoint_rms", "n_ok",
+    "cre_marker_distance", "og_marker_distance", "lambda_log_rms", "endpoint_rms",
+    "endpoint_rank", "n_ok",
 )
 #: How many of the closest points the report shows in full, with a figure.
 CLOSEST = 3
@@ -49,8 +51,8 @@ CLOSEST = 3
 #: robot's geometry, the marker layout, the simulation's noise reading and step, the energy
 #: budget and its units, the planner's gains and mu. A grid over only the noise scales (Fig. 2)
 #: or over planner switches (the ablation) gets no paper-fit section.
-UNSTATED = ("robot.", "markers.position", "simulation.", "path.", "planner.gain_",
-            "planner.schatten_mu")
+UNSTATED = ("robot.", "markers.position", "markers.noise_growth", "simulation.", "path.",
+            "planner.gain_", "planner.schatten_mu")
 
 
 def is_assumption_study(params: Sequence[str]) -> bool:
@@ -108,6 +110,7 @@ def paper_fit_table(
     table = pd.DataFrame(rows)
     if table.empty:
         return pd.DataFrame(columns=list(COLUMNS))
+    table["endpoint_rank"] = table["endpoint_rms"].rank(method="min", na_option="bottom")
     order = [c for c in COLUMNS if c != "n_ok"]
     table = table[["point", *[p for p in params if p in table], *order[1:], "n_ok"]]
     return table.sort_values(["lambda_log_rms", "endpoint_rms"], na_position="last",

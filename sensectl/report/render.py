@@ -724,24 +724,34 @@ def _ablation_blocks(table: pd.DataFrame) -> list[Block]:
     ]
 
 
+def _closest_ends(fit: pd.DataFrame, params: Sequence[Any]) -> str:
+    """A sentence naming the points whose paths end closest to the paper's q(t_f)."""
+    best = fit.sort_values("endpoint_rms", na_position="last", kind="stable").head(3)
+    parts = []
+    for r in best.to_dict("records"):
+        values = ", ".join(f"{str(p).rsplit('.', 1)[-1]} = {r[p]}" for p in params)
+        parts.append(f"{r['point']} ({values}: {num(r['endpoint_rms'])} m)")
+    return "Closest ends: " + "; ".join(parts) + "." if parts else "No point has ok runs."
+
+
 def _paper_fit_blocks(data: ReportData) -> list[Block]:
     fit = data.paper_fit
     params = [c for c in fit.columns if "." in str(c)]
     header = ("point", *(p.split(".")[-1] for p in params), "λmin CRE", "λmax CRE", "λmin OG",
               "λmax OG", "CRE/OG λmin", "CRE to marker [m]", "OG to marker [m]",
-              "log-distance", "end distance [m]")
+              "log-distance", "end distance [m]", "end rank")
     rows = tuple(
         (str(r["point"]), *(str(r[p]) for p in params), num(r["cre_lambda_min"]),
          num(r["cre_lambda_max"]), num(r["og_lambda_min"]), num(r["og_lambda_max"]),
          num(r["ratio"]), num(r["cre_marker_distance"]), num(r["og_marker_distance"]),
-         num(r["lambda_log_rms"]), num(r["endpoint_rms"]))
+         num(r["lambda_log_rms"]), num(r["endpoint_rms"]), num(r["endpoint_rank"]))
         for r in fit.to_dict("records"))
     paper = ("paper", *("–" for _ in params), num(PAPER_TABLE1["cre"]["info_lambda_min"]),
              num(PAPER_TABLE1["cre"]["info_lambda_max"]),
              num(PAPER_TABLE1["og"]["info_lambda_min"]),
              num(PAPER_TABLE1["og"]["info_lambda_max"]),
              num(PAPER_TABLE1["cre"]["info_lambda_min"] / PAPER_TABLE1["og"]["info_lambda_min"]),
-             "–", "–", "0", "0")
+             "–", "–", "0", "0", "–")
     blocks: list[Block] = [
         Heading("Paper fit: which assumptions reproduce Table I", 2),
         Paragraph(
@@ -751,9 +761,11 @@ def _paper_fit_blocks(data: ReportData) -> list[Block]:
             "log-distance, the root mean square of ln(ours / paper) over the four eigenvalues "
             "(0: a perfect match; ln 2 = 0.69: a factor of two on average), which ranks the "
             "points, and the end distance, the root mean square over the two planners of the "
-            "distance between our median final position and the paper's q(t_f). Closest "
+            "distance between our median final position and the paper's q(t_f), which "
+            "ranks them again (end rank 1: the closest end). Closest by the log-distance "
             "first; the paper's row last."),
         Table(header, (*rows, paper), "sorted by the log-distance", name="paper_fit"),
+        Paragraph(_closest_ends(fit, params)),
     ]
     blocks.extend(Image(f.path, f.caption, f.files) for f in data.paper_fit_figures)
     study = data.endpoint_study

@@ -386,3 +386,23 @@ def test_a_folder_with_cre_and_cg_gets_the_ablation_section(tmp_path: Path) -> N
 def built_without_cg_has_ablation(tmp_path: Path) -> bool:
     out = build_report(write_results(tmp_path / "no_cg", grid=False), "json")
     return bool(out.data["ablation"])
+
+
+def test_the_paper_fit_ranks_the_points_by_their_ends_too() -> None:
+    """Two rankings: the eigenvalues' log-distance orders the table, the end rank says whose
+    paths end nearest the paper's q(t_f) (here the other point)."""
+    from sensectl.report.paper_fit import paper_fit_table
+
+    rows = []
+    for point, scale, shift in (("p000", 2.0, 0.0), ("p001", 1.0, 5.0)):
+        for planner in ("cre", "og"):
+            paper = PAPER_TABLE1[planner]
+            rows.append({"point": point, "planner": planner, "robot.wheel_radius": scale,
+                         "info_lambda_min": scale * paper["info_lambda_min"],
+                         "info_lambda_max": scale * paper["info_lambda_max"],
+                         "x": paper["x"] + shift, "y": paper["y"]})
+    fit = paper_fit_table(pd.DataFrame(rows), ("robot.wheel_radius",), np.array([[0.0, 1.0]]))
+    assert list(fit["point"]) == ["p001", "p000"]  # p001's eigenvalues are the paper's
+    assert dict(zip(fit["point"], fit["endpoint_rank"], strict=True)) == {"p000": 1.0,
+                                                                         "p001": 2.0}
+    assert fit.set_index("point").at["p001", "endpoint_rms"] == pytest.approx(5.0)

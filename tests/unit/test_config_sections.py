@@ -14,6 +14,7 @@ import dataclasses
 import typing
 
 import pytest
+from pydantic import BaseModel
 
 from sensectl.config import RunConfig
 from sensectl.core import sensors
@@ -66,6 +67,7 @@ DERIVED: dict[str, dict[str, set[str]]] = {
         "estimated": {"sensing.estimated"},
         "prior": {"sensing.prior"},
         "prior_scale": {"sensing.prior"},
+        "noise_growth": {"sensing.noise_growth"},
     },
     "actuation": {
         "noise": {"sensing.actuation_noise"},
@@ -156,6 +158,8 @@ def _another_value(value: object, annotation: object, factor: float) -> object:
     another choice of a Literal."""
     if isinstance(value, bool):
         return not value
+    if isinstance(value, BaseModel):  # a nested table (markers.noise_growth): every field
+        return {k: _another_value(v, None, factor) for k, v in value.model_dump().items()}
     if isinstance(value, int):
         return value + 1
     if isinstance(value, float):

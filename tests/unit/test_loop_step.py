@@ -45,9 +45,12 @@ def reference_step(
     P_act: np.ndarray,
     xi_w: np.ndarray,
     xi_z: np.ndarray,
+    growth: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """One step from the core's numpy functions (the loop of ``simulate.run`` before it was
-    compiled)."""
+    compiled); with ``growth`` (m, 2) of (d0, k) per marker, R(q) = S(q) R S(q), S =
+    diag((1 + d^2 / d0^2)^(k/2)): the truth draws R(q_true) / h, the filter uses R(q_hat) / h
+    at its prediction."""
 
     def point(x: float) -> np.ndarray:
         span, ders = bspline.basis_derivatives(KNOTS, DEGREE, x, 2)
@@ -70,6 +73,13 @@ def reference_step(
     q_next[2] = float(wrap(q_next[2]))
     Q_true = ekf.process_noise(belief.mean, T, V, h)
     belief, F, _ = ekf.predict(belief, u, h, T, V_filter)
+    if growth is not None:
+        def scale(q: np.ndarray) -> np.ndarray:
+            d2 = np.sum((q[None, :2] - markers) ** 2, axis=1)
+            return np.asarray((1.0 + d2 / growth[:, 0] ** 2) ** (0.5 * growth[:, 1]))
+
+        nu = scale(q_next) * nu
+        R_step = np.outer(scale(belief.mean), scale(belief.mean)) * R_step
     P_cons = ekf.covariance_predict(P_cons, F, Q_true)
     P_act = ekf.covariance_predict(P_act, F, Q_true)
     z = mk.measure(q_next, markers, models) + nu
@@ -127,6 +137,8 @@ def random_case(rng: np.random.Generator, n_markers: int) -> dict[str, Any]:
         "P_act": random_spd(rng, 0.1),
         "xi_w": rng.standard_normal(2),
         "xi_z": rng.standard_normal(n_markers),
+        "growth": np.column_stack([rng.uniform(0.5, 3.0, n_markers),
+                                   rng.choice([0.0, 0.5, 1.0, 2.0], n_markers)]),
     }
 
 
@@ -137,7 +149,7 @@ def compiled_step(case: dict[str, Any]) -> tuple[Any, ...]:
         knots=KNOTS, degree=DEGREE, speed=case["speed"], dt=case["dt"], T=T, T_inv=T_INV, M=M,
         markers=case["markers"], models=case["models"], R=case["R"],
         R_chol=np.linalg.cholesky(case["R"]), V=case["V"], V_chol=np.linalg.cholesky(case["V"]),
-        V_filter=case["V_filter"],
+        V_filter=case["V_filter"], growth=case["growth"],
     )
     start = loop_step.StepState(case["s"], case["q_true"], case["belief"].mean,
                                 case["belief"].cov, case["P_cons"], case["P_act"])

@@ -42,6 +42,7 @@ SPEC = loop_step.StepSpec(
     T=PROBLEM.T, T_inv=PROBLEM.T_inv, M=PROBLEM.M, markers=PROBLEM.markers,
     models=PROBLEM.information.models, R=PROBLEM.R, R_chol=np.linalg.cholesky(PROBLEM.R),
     V=PROBLEM.V, V_chol=np.linalg.cholesky(PROBLEM.V), V_filter=PROBLEM.V,
+    growth=PROBLEM.information.growth,
 )
 KNOTS, DEGREE = SPEC.knots, SPEC.degree
 #: Table I's two markers (known) and two more, estimated (slots 0 and 1).
@@ -100,6 +101,7 @@ def random_case(
         markers=rows, models=codes, R=R, R_chol=np.linalg.cholesky(R), V=V,
         V_chol=np.linalg.cholesky(V), V_filter=V if rng.random() < 0.5 else np.zeros((2, 2)),
         speed=float(rng.uniform(0.3, 2.0)), dt=float(rng.choice([0.005, 0.01, 0.02])),
+        growth=np.tile([1.0, 0.0], (m, 1)),
     )
     return {
         "ctrl": ctrl, "spec": spec, "slots": slots, "landmarks": landmarks,

@@ -35,7 +35,7 @@ SIX_DIGITS_RTOL = 1e-5
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 SHIPPED = ("table1", "fig2", "quick", "noise-sweep", "ablation", "sensors", "criteria",
-           "paper-assumptions", "active-slam")
+           "paper-assumptions", "active-slam", "paper-noise")
 
 
 def table1_dict() -> dict[str, Any]:

@@ -39,9 +39,11 @@ def _information(
     q: Array, markers: Array, models: Any, R_inv: Array, variant: int = sensors.PAIRS
 ) -> tuple[bool, Array]:
     out = np.empty((4, 6))
+    constant = np.zeros((markers.shape[0], 2))
+    constant[:, 0] = 1.0  # (d0, k) = (1, 0): no growth
     ok = sensors.information(q[0], q[1], q[2], markers, models, R_inv, variant,
                              np.empty((markers.shape[0], 3)), np.empty((markers.shape[0], 3, 3)),
-                             out)
+                             out, constant)
     return ok, out
 
 

@@ -168,7 +168,7 @@ def _table(
         cv = n * inv_v
         theta = math.atan2(dy, dx) if heading else 0.0
         ok = information(gx, gy, theta, markers, info.models, info.R_inv, variant, Hs, dHs,
-                         block)
+                         block, info.growth)
         scale = cv if ok else np.nan  # a singular measurement: the node's I is NaN
         par[i, DX] = dx
         par[i, DY] = dy

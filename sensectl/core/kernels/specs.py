@@ -36,7 +36,9 @@ class InformationSpec(NamedTuple):
     markers (m, 2) [m]; models (m,), each marker's sensor model (codes of
     ``sensectl.core.sensors.NAMES``); R_inv (m, m), the inverse measurement-noise intensity;
     W (2, 2) = T V T^T, the actuation-noise intensity on (v, omega); speed v [m/s]; n_steps, the
-    fixed RK4 steps over [s_t, 1]; mu, the criterion's exponent (eq. 9; 0 is det^(1/3)).
+    fixed RK4 steps over [s_t, 1]; mu, the criterion's exponent (eq. 9; 0 is det^(1/3));
+    growth (m, 2), each row's noise growth (d0 [m], k): R_a(q) = R_a (1 + d_a^2 / d0^2)^k
+    with d_a the distance to its marker (k = 0: constant, the paper's).
     """
 
     markers: FloatArray
@@ -46,6 +48,7 @@ class InformationSpec(NamedTuple):
     speed: float
     n_steps: int
     mu: float
+    growth: FloatArray
 
 
 class LawSettings(NamedTuple):

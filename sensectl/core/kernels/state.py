@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from sensectl.core._jit import jit, jit_inline
 from sensectl.core.kernels.horizon import CDT, CDX, CDY, CI, DX, DY, INV_N2, horizon_nodes
 from sensectl.core.kernels.specs import InformationSpec, SplineSpec
-from sensectl.core.sensors import measurement_row, store_row
+from sensectl.core.sensors import grown_row, store_row
 from sensectl.core.types import FloatArray
 
 IntArray = NDArray[np.int64]
@@ -146,8 +146,8 @@ def _rows(info: InformationSpec, needed: Any, gx: float, gy: float, theta: float
     ok_all = True
     for a in range(info.markers.shape[0]):
         if needed[a]:
-            row = measurement_row(info.models[a], gx, gy, theta, info.markers[a, 0],
-                                  info.markers[a, 1])
+            row = grown_row(info.models[a], gx, gy, theta, info.markers[a, 0],
+                            info.markers[a, 1], info.growth[a, 0], info.growth[a, 1])
             ok_all = store_row(row, a, Hs, dHs) and ok_all
     return ok_all
 

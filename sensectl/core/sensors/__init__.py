@@ -104,6 +104,42 @@ def measurement_row(code: int, x: float, y: float, theta: float, mx: float, my: 
 
 
 @jit_inline
+def grown_row(code: int, x: float, y: float, theta: float, mx: float, my: float, d0: float,
+              k: float) -> Row:
+    """:func:`measurement_row` whitened for noise that grows with the distance d to the marker,
+    R(q) = R (1 + d^2 / d0^2)^k: with s = (1 + d^2 / d0^2)^(k/2), H R(q)^-1 H^T is the
+    information of the row H / s at the constant R, and d(H_u / s)/dq_j = (dH_u/dq_j -
+    H_u dln s/dq_j) / s with dln s/dx = k (x - m_x) / (d0^2 + d^2) (the same in y; s does not
+    depend on theta). h is left as it is. k = 0 (no growth) returns the row itself."""
+    row = measurement_row(code, x, y, theta, mx, my)
+    if k == 0.0:
+        return row
+    ok, h, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = row
+    ex = x - mx
+    ey = y - my
+    a = d0 * d0 + ex * ex + ey * ey
+    inv = (a / (d0 * d0)) ** (-0.5 * k)
+    lx = k * ex / a
+    ly = k * ey / a
+    return (ok, h, h0 * inv, h1 * inv, h2 * inv,
+            (d00 - h0 * lx) * inv, (d01 - h0 * ly) * inv, d02 * inv,
+            (d10 - h1 * lx) * inv, (d11 - h1 * ly) * inv, d12 * inv,
+            (d20 - h2 * lx) * inv, (d21 - h2 * ly) * inv, d22 * inv)
+
+
+@jit_inline
+def noise_scale(x: float, y: float, mx: float, my: float, d0: float, k: float) -> float:
+    """s = (1 + d^2 / d0^2)^(k/2), the growth of a row's noise standard deviation at distance
+    d = |(x, y) - (m_x, m_y)| (R(q) = s R s); 1 when k = 0."""
+    if k == 0.0:
+        return 1.0
+    ex = x - mx
+    ey = y - my
+    value: float = (1.0 + (ex * ex + ey * ey) / (d0 * d0)) ** (0.5 * k)
+    return value
+
+
+@jit_inline
 def depends_on_heading(code: int) -> bool:
     """Whether model ``code``'s measurement depends on theta (its module's
     ``DEPENDS_ON_HEADING``): then H_theta may be non-zero and I is not confined to the position
@@ -174,7 +210,7 @@ def assembly(models: IntArray, R_inv: FloatArray) -> int:
 @jit_inline
 def information(
     x: float, y: float, theta: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
-    variant: int, Hs: FloatArray, dHs: FloatArray, out: FloatArray,
+    variant: int, Hs: FloatArray, dHs: FloatArray, out: FloatArray, growth: FloatArray,
 ) -> bool:
     """I = H^T R^-1 H and dI/dq_j (j = x, y, theta) at q = (x, y, theta).
 
@@ -185,26 +221,28 @@ def information(
     that in the position block only. Returns False when a marker's measurement is singular
     there. Pass ``variant`` as a constant where speed matters (the kernels do): one branch is
     then compiled, and numba inlines the three at once into much slower code (measured 3x).
+    ``growth`` (m, 2): each row's (d0, k) of :func:`grown_row` (k = 0: constant noise).
     """
     if variant == PAIRS:
-        ok = _information_pairs(x, y, theta, markers, models, R_inv, Hs, dHs, out)
+        ok = _information_pairs(x, y, theta, markers, models, R_inv, Hs, dHs, out, growth)
     elif variant == DIAGONAL:
-        ok = _information_diagonal(x, y, theta, markers, models, R_inv, out)
+        ok = _information_diagonal(x, y, theta, markers, models, R_inv, out, growth)
     else:
-        ok = _information_diagonal_position(x, y, markers, models, R_inv, out)
+        ok = _information_diagonal_position(x, y, markers, models, R_inv, out, growth)
     return ok  # one return: numba inlines early returns inside callers' loops into slow code
 
 
 @jit_inline
 def _information_pairs(
     x: float, y: float, theta: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
-    Hs: FloatArray, dHs: FloatArray, out: FloatArray,
+    Hs: FloatArray, dHs: FloatArray, out: FloatArray, growth: FloatArray,
 ) -> bool:
     """:func:`information` for any R^-1: every pair of markers."""
     m = markers.shape[0]
     ok_all = True
     for a in range(m):
-        row = measurement_row(models[a], x, y, theta, markers[a, 0], markers[a, 1])
+        row = grown_row(models[a], x, y, theta, markers[a, 0], markers[a, 1], growth[a, 0],
+                        growth[a, 1])
         ok_all = store_row(row, a, Hs, dHs) and ok_all
     for k in range(4):
         for e in range(6):
@@ -226,7 +264,7 @@ def _information_pairs(
 @jit_inline
 def _information_diagonal(
     x: float, y: float, theta: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
-    out: FloatArray,
+    out: FloatArray, growth: FloatArray,
 ) -> bool:
     """:func:`information` for a diagonal R^-1: I = sum_a r_a H_a H_a^T, each term's
     derivative r_a (dH_a,k H_a^T + H_a dH_a,k^T), everything in scalars."""
@@ -236,8 +274,8 @@ def _information_diagonal(
     t00 = t01 = t02 = t11 = t12 = t22 = 0.0
     ok_all = True
     for a in range(markers.shape[0]):
-        ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = measurement_row(
-            models[a], x, y, theta, markers[a, 0], markers[a, 1]
+        ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = grown_row(
+            models[a], x, y, theta, markers[a, 0], markers[a, 1], growth[a, 0], growth[a, 1]
         )
         ok_all = ok_all and ok
         r = R_inv[a, a]
@@ -279,7 +317,7 @@ def _information_diagonal(
 @jit_inline
 def _information_diagonal_position(
     x: float, y: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
-    out: FloatArray,
+    out: FloatArray, growth: FloatArray,
 ) -> bool:
     """:func:`_information_diagonal` when no marker's measurement depends on theta: H_theta = 0
     and dH/dtheta = 0, so only the position block of I and of dI/dx, dI/dy is non-zero.
@@ -291,8 +329,8 @@ def _information_diagonal_position(
     x00 = x01 = x11 = 0.0
     y00 = y01 = y11 = 0.0
     for a in range(markers.shape[0]):
-        ok, _, h0, h1, _, d00, d01, _, d10, d11, _, _, _, _ = measurement_row(
-            models[a], x, y, 0.0, markers[a, 0], markers[a, 1]
+        ok, _, h0, h1, _, d00, d01, _, d10, d11, _, _, _, _ = grown_row(
+            models[a], x, y, 0.0, markers[a, 0], markers[a, 1], growth[a, 0], growth[a, 1]
         )
         ok_all = ok_all and ok
         r = R_inv[a, a]
@@ -328,12 +366,22 @@ def _store(
 
 
 def reference_rows(
-    q: FloatArray, markers: FloatArray, models: Sequence[int]
+    q: FloatArray, markers: FloatArray, models: Sequence[int], growth: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """numpy reference: h (m,), H (m, 3), dH/dq (m, 3, 3) with each marker's model."""
+    """numpy reference: h (m,), H (m, 3), dH/dq (m, 3, 3) with each marker's model; with
+    ``growth`` (m, 2) of (d0, k) per row, H and dH/dq of the rows whitened as
+    :func:`grown_row` does (H / s, s = (1 + d^2 / d0^2)^(k/2), differentiated)."""
     m = markers.shape[0]
     h, H, dH = np.empty(m), np.empty((m, 3)), np.empty((m, 3, 3))
+    q = np.asarray(q, float)
     for a, code in enumerate(models):
-        ha, Ha, dHa = MODELS[int(code)].reference(np.asarray(q, float), markers[a : a + 1])
+        ha, Ha, dHa = MODELS[int(code)].reference(q, markers[a : a + 1])
         h[a], H[a], dH[a] = ha[0], Ha[0], dHa[0]
+        if growth is not None and growth[a, 1] != 0.0:
+            d0, k = growth[a]
+            e = q[:2] - markers[a]
+            scale = (1.0 + e @ e / d0**2) ** (0.5 * k)
+            dlog = np.array([*(k * e / (d0**2 + e @ e)), 0.0])  # d ln s / dq
+            dH[a] = (dH[a] - np.outer(H[a], dlog)) / scale
+            H[a] = H[a] / scale
     return h, H, dH
