@@ -80,6 +80,12 @@ def default_jit_cache_dir() -> Path:
     return base / "sensectl" / __version__ / f"numba-{compiled_sources_digest()}"
 
 
+def jit_cache_is_cold() -> bool:
+    """Whether the kernel cache (:data:`JIT_CACHE_DIR`) holds no compiled kernel yet: the first
+    command after an install (or after a change to the compiled code) compiles them, once."""
+    return not any(JIT_CACHE_DIR.rglob("*.nbi"))
+
+
 def _unwritable(path: Path) -> str | None:
     """Why numba could not cache into ``path`` (the check numba itself makes), or ``None``."""
     try:

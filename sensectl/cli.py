@@ -248,13 +248,25 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-class RichProgress:
-    """A rich progress bar on stderr: done/total, failures, elapsed, remaining."""
+#: What the first command after an install says, once, before it compiles the kernels (on a
+#: 2-core AMD EPYC the compile takes about 90 s: ``benchmarks/run.py``'s ``jit_compile_s``).
+COLD_CACHE_NOTE = ("note: compiling sensectl's kernels for this machine into {where} (once, "
+                   "about 1-2 minutes on 2 cores; later commands start in seconds)")
+#: The progress bar's description while the kernels compile (until the first run ends).
+COMPILING = "compiling, once"
 
-    def __init__(self, console: Console, *, enabled: bool, label: str) -> None:
+
+class RichProgress:
+    """A rich progress bar on stderr: done/total, failures, elapsed, remaining. ``cold``: the
+    kernel cache is empty (:func:`sensectl.jit_cache_is_cold`), so the first runs compile the
+    kernels: one line says so when runs start, and the bar says it until the first run ends."""
+
+    def __init__(self, console: Console, *, enabled: bool, label: str,
+                 cold: bool = False) -> None:
         self.console = console
         self.enabled = enabled
         self.label = label
+        self.cold = cold
         self._bar: Any = None
         self._task: Any = None
         self._failures = 0
@@ -264,6 +276,10 @@ class RichProgress:
             self.console.print(f"all {total} runs already done", markup=False)
         elif done:
             self.console.print(f"{done} of {total} runs already done: resuming", markup=False)
+        if self.cold and done < total:
+            import sensectl
+
+            self.note(COLD_CACHE_NOTE.format(where=sensectl.JIT_CACHE_DIR))
         if not self.enabled or done == total:
             return
         from rich.progress import (
@@ -287,13 +303,15 @@ class RichProgress:
             console=self.console,
         )
         self._bar.start()
-        self._task = self._bar.add_task(self.label, total=total, completed=done, failures=0)
+        label = f"{self.label} ({COMPILING})" if self.cold else self.label
+        self._task = self._bar.add_task(label, total=total, completed=done, failures=0)
 
     def advance(self, task: Task, status: str) -> None:
         if status != "ok":
             self._failures += 1
         if self._bar is not None:
-            self._bar.update(self._task, advance=1, failures=self._failures)
+            self._bar.update(self._task, advance=1, failures=self._failures,
+                             description=self.label)
 
     def note(self, message: str) -> None:
         self.console.print(message, markup=False, soft_wrap=True)  # one line: grep-able
@@ -328,11 +346,13 @@ def _err_pos(row: dict[str, Any]) -> float:
 def _execute(scenario: Scenario, options: SweepOptions, *, label: str, quiet: bool) -> SweepOutcome:
     """Run the sweep engine with a progress bar; map its errors to exit codes and to lines
     naming the options that fix them."""
+    import sensectl
     from sensectl.cli_options import folder_problems, stopped_message
     from sensectl.sweep import SweepError, SweepStopped, run_sweep
 
     console = _stderr()
-    progress = RichProgress(console, enabled=not quiet, label=label)
+    progress = RichProgress(console, enabled=not quiet, label=label,
+                            cold=sensectl.jit_cache_is_cold())
     try:
         with _sigterm_as_interrupt():
             return run_sweep(scenario, options, progress=progress)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -361,3 +362,38 @@ def test_a_closed_output_pipe_ends_quietly(args: tuple[str, ...]) -> None:
     stderr = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 1
     assert stderr == "", stderr
+
+
+def test_a_cold_kernel_cache_is_said_in_one_line(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """The first command after an install compiles the kernels: one ``note:`` line on stderr
+    says what, where, about how long and that it happens once; nothing when the cache is warm,
+    nor when every run is already done."""
+    import sensectl
+
+    monkeypatch.setattr(sensectl, "jit_cache_is_cold", lambda: True)
+    out = tmp_path / "out"
+    first = invoke("run", QUICK, "--planner", "random", "--out", out)
+    assert first.exit_code == 0, first.output
+    notes = [line for line in first.stderr.splitlines() if line.startswith("note: compiling")]
+    assert len(notes) == 1 and "once" in notes[0] and str(sensectl.JIT_CACHE_DIR) in notes[0]
+    again = invoke("run", QUICK, "--planner", "random", "--out", out)  # all done: nothing runs
+    assert "note: compiling" not in again.stderr
+    monkeypatch.setattr(sensectl, "jit_cache_is_cold", lambda: False)
+    warm = invoke("run", QUICK, "--planner", "random", "--out", tmp_path / "warm")
+    assert warm.exit_code == 0 and "note: compiling" not in warm.stderr
+
+
+def test_the_progress_bar_says_it_compiles_until_the_first_run_ends() -> None:
+    from rich.console import Console
+
+    from sensectl.cli import COMPILING, RichProgress
+
+    bar = RichProgress(Console(file=open(os.devnull, "w"), force_terminal=True),  # noqa: SIM115
+                       enabled=True, label="quick", cold=True)
+    bar.start(3, 0)
+    (task,) = bar._bar.tasks
+    assert task.description == f"quick ({COMPILING})"
+    bar.advance(None, "ok")  # type: ignore[arg-type]
+    assert bar._bar.tasks[0].description == "quick"
+    bar.stop()
