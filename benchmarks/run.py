@@ -179,7 +179,7 @@ def state_figures(quick: bool) -> Figures:
     variant = PlanningProblem.assemble(
         dataclasses.replace(problem.data(), markers=markers,
                             models=sensors.codes(["squared_range"] * markers.shape[0]),
-                            R=0.9 * np.eye(markers.shape[0])),
+                            R=0.9 * np.eye(markers.shape[0]), growth=None),
         n_ctrl=problem.n_ctrl, degree=problem.degree, cfg=problem.cfg,
     )
     spline, spec = variant.packed.spline, variant.packed.information

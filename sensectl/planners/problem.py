@@ -192,6 +192,7 @@ class PlanningProblem:
         control points of ``degree``, with the planner's settings ``cfg``."""
         markers, models, R, V, T = data.markers, data.models, data.R, data.V, data.T
         keep_out = data.keep_out
+        _check_rows(data)
         knots = bspline.clamped_uniform_knots(n_ctrl, degree)
         nodes_per_span = max(4, -(-cfg.quadrature_nodes // (n_ctrl - degree)))
         gl_x, gl_w = kernels.gauss_legendre(nodes_per_span)
@@ -239,6 +240,21 @@ class PlanningProblem:
                                None if state is None else tuple(state)),
             state=state,
         )
+
+
+def _check_rows(data: ProblemData) -> None:
+    """Every per-row array has one entry per measurement row (m = markers' rows): the compiled
+    kernels index them by row without bounds checks, so a stale one (e.g. ``growth`` kept by
+    ``dataclasses.replace`` with other markers) would read past its end."""
+    m = np.asarray(data.markers).reshape(-1, 2).shape[0]
+    shapes = {"models": None if data.models is None else np.shape(data.models),
+              "R": np.shape(data.R), "slots": None if data.slots is None else np.shape(data.slots),
+              "growth": None if data.growth is None else np.shape(data.growth)}
+    expected = {"models": (m,), "R": (m, m), "slots": (m,), "growth": (m, 2)}
+    for name, shape in shapes.items():
+        if shape is not None and shape != expected[name]:
+            raise ValueError(f"ProblemData.{name} has shape {shape}, expected {expected[name]} "
+                             f"for {m} measurement rows")
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ use of R(q) is tested with the compiled step (``test_loop_step.py``: random grow
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -210,3 +211,20 @@ def test_the_augmented_kernels_with_growth_match_the_reference(model: str,
     assert value == pytest.approx(ref_value, rel=RTOL_REF)
     assert_rel(grad, ref_grad, RTOL_REF)
     assert_rel(M, ref_M, RTOL_REF)
+
+
+def test_a_per_row_array_of_the_wrong_length_is_refused() -> None:
+    """The kernels read growth (and models, R, slots) by row without bounds checks: a problem
+    assembled with a stale one (dataclasses.replace with other markers) is a ValueError."""
+    problem = make_problem("range")
+    data = problem.data()
+    more = np.vstack([MARKERS, [[5.0, 5.0]]])
+    with pytest.raises(ValueError, match="ProblemData.growth has shape"):
+        PlanningProblem.assemble(
+            dataclasses.replace(data, markers=more, models=np.zeros(4, dtype=np.int64),
+                                R=np.eye(4)),
+            n_ctrl=6, degree=3, cfg=problem.cfg)
+    fixed = PlanningProblem.assemble(
+        dataclasses.replace(data, markers=more, models=np.zeros(4, dtype=np.int64),
+                            R=np.eye(4), growth=None), n_ctrl=6, degree=3, cfg=problem.cfg)
+    assert fixed.information.growth.shape == (4, 2)
