@@ -77,6 +77,8 @@ def horizon_nodes(
     for a in range(m):
         if depends_on_heading(info.models[a]):
             heading = True
+        if info.growth[a, 1] != 0.0:
+            diagonal = False  # noise that grows: the rows are whitened, in the pairs' assembly
         for b in range(m):
             if a != b and info.R_inv[a, b] != 0.0:
                 diagonal = False

@@ -198,9 +198,12 @@ def is_angle(code: int) -> bool:
 PAIRS, DIAGONAL, DIAGONAL_POSITION = 0, 1, 2
 
 
-def assembly(models: IntArray, R_inv: FloatArray) -> int:
-    """The cheapest exact assembly of I for these markers (:data:`PAIRS` ...)."""
+def assembly(models: IntArray, R_inv: FloatArray, growth: FloatArray | None = None) -> int:
+    """The cheapest exact assembly of I for these markers (:data:`PAIRS` ...): PAIRS for a
+    full R or for noise that grows (any k of ``growth`` (m, 2) non-zero)."""
     if np.count_nonzero(R_inv - np.diag(np.diag(R_inv))):
+        return PAIRS
+    if growth is not None and np.any(np.asarray(growth)[:, 1] != 0.0):
         return PAIRS
     if any(depends_on_heading(int(c)) for c in models):
         return DIAGONAL
@@ -221,14 +224,16 @@ def information(
     that in the position block only. Returns False when a marker's measurement is singular
     there. Pass ``variant`` as a constant where speed matters (the kernels do): one branch is
     then compiled, and numba inlines the three at once into much slower code (measured 3x).
-    ``growth`` (m, 2): each row's (d0, k) of :func:`grown_row` (k = 0: constant noise).
+    ``growth`` (m, 2): each row's (d0, k) of :func:`grown_row` (k = 0: constant noise), read
+    by :data:`PAIRS` only: noise that grows takes that assembly (:func:`assembly`), so the
+    diagonal ones keep the constant noise's code and speed.
     """
     if variant == PAIRS:
         ok = _information_pairs(x, y, theta, markers, models, R_inv, Hs, dHs, out, growth)
     elif variant == DIAGONAL:
-        ok = _information_diagonal(x, y, theta, markers, models, R_inv, out, growth)
+        ok = _information_diagonal(x, y, theta, markers, models, R_inv, out)
     else:
-        ok = _information_diagonal_position(x, y, markers, models, R_inv, out, growth)
+        ok = _information_diagonal_position(x, y, markers, models, R_inv, out)
     return ok  # one return: numba inlines early returns inside callers' loops into slow code
 
 
@@ -264,7 +269,7 @@ def _information_pairs(
 @jit_inline
 def _information_diagonal(
     x: float, y: float, theta: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
-    out: FloatArray, growth: FloatArray,
+    out: FloatArray,
 ) -> bool:
     """:func:`information` for a diagonal R^-1: I = sum_a r_a H_a H_a^T, each term's
     derivative r_a (dH_a,k H_a^T + H_a dH_a,k^T), everything in scalars."""
@@ -274,8 +279,8 @@ def _information_diagonal(
     t00 = t01 = t02 = t11 = t12 = t22 = 0.0
     ok_all = True
     for a in range(markers.shape[0]):
-        ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = grown_row(
-            models[a], x, y, theta, markers[a, 0], markers[a, 1], growth[a, 0], growth[a, 1]
+        ok, _, h0, h1, h2, d00, d01, d02, d10, d11, d12, d20, d21, d22 = measurement_row(
+            models[a], x, y, theta, markers[a, 0], markers[a, 1]
         )
         ok_all = ok_all and ok
         r = R_inv[a, a]
@@ -317,7 +322,7 @@ def _information_diagonal(
 @jit_inline
 def _information_diagonal_position(
     x: float, y: float, markers: FloatArray, models: IntArray, R_inv: FloatArray,
-    out: FloatArray, growth: FloatArray,
+    out: FloatArray,
 ) -> bool:
     """:func:`_information_diagonal` when no marker's measurement depends on theta: H_theta = 0
     and dH/dtheta = 0, so only the position block of I and of dI/dx, dI/dy is non-zero.
@@ -329,8 +334,8 @@ def _information_diagonal_position(
     x00 = x01 = x11 = 0.0
     y00 = y01 = y11 = 0.0
     for a in range(markers.shape[0]):
-        ok, _, h0, h1, _, d00, d01, _, d10, d11, _, _, _, _ = grown_row(
-            models[a], x, y, 0.0, markers[a, 0], markers[a, 1], growth[a, 0], growth[a, 1]
+        ok, _, h0, h1, _, d00, d01, _, d10, d11, _, _, _, _ = measurement_row(
+            models[a], x, y, 0.0, markers[a, 0], markers[a, 1]
         )
         ok_all = ok_all and ok
         r = R_inv[a, a]
