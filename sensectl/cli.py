@@ -434,7 +434,7 @@ def run(
 
     rows = [dict(row, err_pos=_err_pos(row)) for row in iter_rows(outcome)]
     typer.echo(_table(rows, ("planner", "seed", "status", "info_lambda_min", "info_lambda_max",
-                             "err_pos", "energy", "wall_s")))
+                             "err_pos", *_map_columns(rows), "energy", "wall_s")))
     typer.echo(f"results: {outcome.root}", err=True)
     _report_not_ok(outcome)
     raise typer.Exit(outcome.exit_code)
@@ -519,6 +519,18 @@ def sweep(
     raise typer.Exit(outcome.exit_code)
 
 
+#: The estimated markers' columns the run and sweep tables add when a run estimated any: the
+#: landmarks' RMS position error [m] and the largest eigenvalue of their block of P [m^2].
+MAP_COLUMNS = ("landmark_err_rms", "landmark_cov_lambda_max")
+
+
+def _map_columns(rows: Sequence[dict[str, Any]]) -> tuple[str, ...]:
+    """:data:`MAP_COLUMNS` when some row estimated markers (a finite map error), else none."""
+    estimated = any(isinstance(r.get(MAP_COLUMNS[0]), float) and math.isfinite(r[MAP_COLUMNS[0]])
+                    for r in rows)
+    return MAP_COLUMNS if estimated else ()
+
+
 def _print_sweep_table(outcome: SweepOutcome) -> None:
     """Per (point,) planner: runs, ok runs, medians of the ok runs' key metrics."""
     from sensectl.sweep import iter_rows
@@ -537,16 +549,17 @@ def _print_sweep_table(outcome: SweepOutcome) -> None:
         return values[mid] if len(values) % 2 else 0.5 * (values[mid - 1] + values[mid])
 
     table = []
+    mapped = _map_columns([r for rows in groups.values() for r in rows])
     for (point, planner), rows in sorted(groups.items()):
         ok = [r for r in rows if r.get("status") == "ok"]
         entry: dict[str, Any] = {"point": point, "planner": planner, "runs": len(rows),
                                  "ok": len(ok)}
-        for column in ("info_lambda_min", "cov_lambda_max"):
+        for column in ("info_lambda_min", "cov_lambda_max", *mapped):
             entry[f"median_{column}"] = median([float(r[column]) for r in ok])
         entry["median_err_pos"] = median([_err_pos(r) for r in ok])
         table.append(entry)
     columns = ["planner", "runs", "ok", "median_info_lambda_min", "median_cov_lambda_max",
-               "median_err_pos"]
+               "median_err_pos", *(f"median_{c}" for c in mapped)]
     if any(e["point"] for e in table):
         columns.insert(0, "point")
     typer.echo(_table(table, columns))

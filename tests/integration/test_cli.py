@@ -397,3 +397,21 @@ def test_the_progress_bar_says_it_compiles_until_the_first_run_ends() -> None:
     bar.advance(None, "ok")  # type: ignore[arg-type]
     assert bar._bar.tasks[0].description == "quick"
     bar.stop()
+
+
+def test_a_run_that_estimates_markers_shows_its_map(tmp_path: Path) -> None:
+    """``sensectl run`` and ``sweep`` add the landmarks' RMS error and λmax(P) of the map when
+    markers are estimated, and keep their columns otherwise."""
+    scenario = derived(tmp_path, "slam", planners=["random"],
+                       **{"markers.estimated": [True, False], "markers.prior": [0.2]})
+    ran = invoke("run", scenario, "--planner", "random", "--out", tmp_path / "run")
+    assert ran.exit_code == 0, ran.output
+    header, row = ran.stdout.splitlines()[:2]
+    assert "landmark_err_rms" in header.split() and "landmark_cov_lambda_max" in header.split()
+    value = float(row.split()[header.split().index("landmark_cov_lambda_max")])
+    assert 0.0 < value < 0.2  # the measurements made the map more certain than its prior
+    swept = invoke("sweep", scenario, "--seeds", "1", "--out", tmp_path / "sweep")
+    assert swept.exit_code == 0, swept.output
+    assert "median_landmark_err_rms" in swept.stdout.splitlines()[0].split()
+    plain = invoke("run", QUICK, "--planner", "random", "--out", tmp_path / "plain")
+    assert "landmark_err_rms" not in plain.stdout
