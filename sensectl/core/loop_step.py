@@ -296,6 +296,34 @@ def grow_noise(growth: FloatArray, true_markers: FloatArray, est_markers: FloatA
 
 
 @jit
+def true_pose(q_true: FloatArray, u: FloatArray, w: FloatArray, root_h: float, T: FloatArray,
+              h: float) -> FloatArray:
+    """Item 3: the true pose after the exact arc of u + w / sqrt(h) (heading wrapped), (3,)."""
+    uw = np.empty(2)
+    for i in range(2):
+        uw[i] = u[i] + w[i] / root_h
+    q_next, _ = _arc(
+        q_true, T[0, 0] * uw[0] + T[0, 1] * uw[1], T[1, 0] * uw[0] + T[1, 1] * uw[1], h
+    )
+    q_next[2] = wrap(q_next[2])
+    return q_next
+
+
+@jit
+def outcome(M: FloatArray, u: FloatArray, h: float, speed_s: float, z: FloatArray,
+            after: StepState) -> StepResult:
+    """Item 6 and the status of a step that ran to its end: the energy sqrt(u^T M u) h, and
+    ``NOT_FINITE`` when the truth, the mean or a covariance of ``after`` is not finite."""
+    Mu = _mv(M, u)
+    energy = math.sqrt(u[0] * Mu[0] + u[1] * Mu[1]) * h
+    status = OK
+    ok_all = finite(after.q_true) and finite(after.mean) and finite(after.P)
+    if not (ok_all and finite(after.P_cons) and finite(after.P_act)):
+        status = NOT_FINITE
+    return StepResult(status, h, speed_s, energy, u, z, after)
+
+
+@jit
 def step(
     ctrl: FloatArray, spec: StepSpec, state: StepState, xi_w: FloatArray, xi_z: FloatArray
 ) -> StepResult:
@@ -319,14 +347,7 @@ def step(
     ok, speed_s, u, h, ds, root_h, w, nu, R_step = flat_inputs(ctrl, spec, s, xi_w, xi_z)
     if not ok:
         return StepResult(SINGULAR_PATH, 0.0, speed_s, 0.0, u, z, state)
-    # the true robot
-    uw = np.empty(2)
-    for i in range(2):
-        uw[i] = u[i] + w[i] / root_h
-    q_next, _ = _arc(
-        q_true, T[0, 0] * uw[0] + T[0, 1] * uw[1], T[1, 0] * uw[0] + T[1, 1] * uw[1], h
-    )
-    q_next[2] = wrap(q_next[2])
+    q_next = true_pose(q_true, u, w, root_h, T, h)
     # prediction on the filter's arc
     Q_true = _process_noise(mean[2], T, V, h)
     Q_filter = _process_noise(mean[2], T, V_filter, h)
@@ -366,11 +387,5 @@ def step(
     P_next = _joseph(P_pred, H, R_step, K)
     P_cons_next = _joseph(P_cons_pred, H, R_step, K_cons)
     P_act_next = _joseph(P_act_pred, H, R_step, K)
-    Mu = _mv(M, u)
-    energy = math.sqrt(u[0] * Mu[0] + u[1] * Mu[1]) * h
-    status = OK
-    ok_all = finite(q_next) and finite(mean_next) and finite(P_next)
-    if not (ok_all and finite(P_cons_next) and finite(P_act_next)):
-        status = NOT_FINITE
     after = StepState(min(1.0, s + ds), q_next, mean_next, P_next, P_cons_next, P_act_next)
-    return StepResult(status, h, speed_s, energy, u, z, after)
+    return outcome(M, u, h, speed_s, z, after)

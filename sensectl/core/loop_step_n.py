@@ -49,9 +49,7 @@ import numpy as np
 from sensectl.core._jit import jit
 from sensectl.core.angles import wrap
 from sensectl.core.loop_step import (
-    NOT_FINITE,
     NOT_POSITIVE_DEFINITE,
-    OK,
     SINGULAR_MEASUREMENT,
     SINGULAR_PATH,
     IntArray,
@@ -62,9 +60,10 @@ from sensectl.core.loop_step import (
     _mv,
     _process_noise,
     _sym,
-    finite,
     flat_inputs,
     grow_noise,
+    outcome,
+    true_pose,
 )
 from sensectl.core.sensors import is_angle, measurement_row
 from sensectl.core.types import FloatArray
@@ -230,16 +229,16 @@ def row_markers(markers: FloatArray, slots: IntArray, landmarks: FloatArray, mea
 
 @jit
 def measure_n(
-    models: IntArray, markers: FloatArray, slots: IntArray, landmarks: FloatArray,
+    models: IntArray, true_markers: FloatArray, est_markers: FloatArray, slots: IntArray,
     q_pose: FloatArray, mean: FloatArray, nu: FloatArray,
 ) -> tuple[bool, FloatArray, FloatArray, FloatArray]:
     """The measurements, innovations and H of item 5 (module docstring).
 
     Parameters
     ----------
-    models (m,) codes; markers (m, 2) the rows' nominal markers; slots (m,); landmarks (k, 2)
-    the true landmarks; q_pose (3,) the true pose; mean (n,) the predicted estimate; nu (m,) the
-    measurement noise (already scaled to R/h).
+    models (m,) codes; true_markers, est_markers (m, 2) each row's marker as the truth has it
+    and as the filter believes it (:func:`row_markers`); slots (m,); q_pose (3,) the true pose;
+    mean (n,) the predicted estimate; nu (m,) the measurement noise (already scaled to R/h).
 
     Returns
     -------
@@ -247,21 +246,17 @@ def measure_n(
     z_i - h_i(mean_pose, m_hat_i), both wrapped for an angle. ok False at the first singular
     row (z NaN from there on).
     """
-    m, n = markers.shape[0], mean.shape[0]
+    m, n = true_markers.shape[0], mean.shape[0]
     z = np.full(m, np.nan)
     innovation = np.zeros(m)
     H = np.zeros((m, n))
     for i in range(m):
         code = models[i]
         slot = slots[i]
-        if slot >= 0:
-            tx, ty = landmarks[slot, 0], landmarks[slot, 1]
-            ex, ey = mean[POSE + 2 * slot], mean[POSE + 2 * slot + 1]
-        else:
-            tx, ty = markers[i, 0], markers[i, 1]
-            ex, ey = tx, ty
-        true = measurement_row(code, q_pose[0], q_pose[1], q_pose[2], tx, ty)
-        pred = measurement_row(code, mean[0], mean[1], mean[2], ex, ey)
+        true = measurement_row(code, q_pose[0], q_pose[1], q_pose[2], true_markers[i, 0],
+                               true_markers[i, 1])
+        pred = measurement_row(code, mean[0], mean[1], mean[2], est_markers[i, 0],
+                               est_markers[i, 1])
         if not (true[0] and pred[0]):
             return False, z, innovation, H
         z[i] = true[1] + nu[i]
@@ -309,14 +304,7 @@ def step_n(
     ok, speed_s, u, h, ds, root_h, w, nu, R_step = flat_inputs(ctrl, spec, s, xi_w, xi_z)
     if not ok:
         return StepResult(SINGULAR_PATH, 0.0, speed_s, 0.0, u, z, state)
-    # the true pose (the landmarks do not move)
-    uw = np.empty(2)
-    for i in range(2):
-        uw[i] = u[i] + w[i] / root_h
-    q_next, _ = _arc(
-        q_true, T[0, 0] * uw[0] + T[0, 1] * uw[1], T[1, 0] * uw[0] + T[1, 1] * uw[1], h
-    )
-    q_next[2] = wrap(q_next[2])
+    q_next = true_pose(q_true, u, w, root_h, T, h)  # the landmarks do not move
     # prediction on the filter's arc: the pose moves, the landmark estimates stay
     Q_true = _process_noise(mean[2], T, V, h)
     Q_filter = _process_noise(mean[2], T, V_filter, h)
@@ -332,7 +320,8 @@ def step_n(
     # measurement and update: z from the truth, H and the innovation at the prediction
     true_markers, est_markers = row_markers(markers, slots, landmarks, mean_pred)
     grow_noise(spec.growth, true_markers, est_markers, q_next, mean_pred, nu, R_step)
-    ok_z, z, innovation, H = measure_n(models, markers, slots, landmarks, q_next, mean_pred, nu)
+    ok_z, z, innovation, H = measure_n(models, true_markers, est_markers, slots, q_next,
+                                       mean_pred, nu)
     if not ok_z:
         return StepResult(SINGULAR_MEASUREMENT, h, speed_s, 0.0, u, z, state)
     cols, count = row_columns(slots)
@@ -348,11 +337,5 @@ def step_n(
     P_next = _joseph_n(P_pred, H, R_step, K)
     P_cons_next = _joseph_n(P_cons_pred, H, R_step, K_cons)
     P_act_next = _joseph_n(P_act_pred, H, R_step, K)
-    Mu = _mv(M, u)
-    energy = math.sqrt(u[0] * Mu[0] + u[1] * Mu[1]) * h
-    status = OK
-    ok_all = finite(q_next) and finite(mean_next) and finite(P_next)
-    if not (ok_all and finite(P_cons_next) and finite(P_act_next)):
-        status = NOT_FINITE
     after = StepState(min(1.0, s + ds), q_next, mean_next, P_next, P_cons_next, P_act_next)
-    return StepResult(status, h, speed_s, energy, u, z, after)
+    return outcome(M, u, h, speed_s, z, after)

@@ -468,6 +468,15 @@ def _common_dim(dims: FloatArray) -> float:
     return float(unique[0]) if unique.size == 1 else float("nan")
 
 
+def _nees_values(runs: pd.DataFrame) -> FloatArray:
+    """The runs' NEES (NaN where missing or not a number), shape (len(runs),)."""
+    if "nees" not in runs:
+        return np.full(len(runs), np.nan)
+    values: FloatArray = pd.to_numeric(runs["nees"], errors="coerce").to_numpy(
+        float, na_value=np.nan)
+    return values
+
+
 def nees_table(frame: pd.DataFrame, planners: Sequence[str]) -> pd.DataFrame:
     """:func:`nees_check` per planner, each run at its own state dimension (``state_dim``,
     :func:`state_dims`): ``planner, n, dim, nees_mean, band_low, band_high, within``; ``dim`` is
@@ -475,8 +484,7 @@ def nees_table(frame: pd.DataFrame, planners: Sequence[str]) -> pd.DataFrame:
     rows = []
     for planner in planners:
         sub = frame[frame["planner"] == planner]
-        values = (pd.to_numeric(sub["nees"], errors="coerce").to_numpy(float, na_value=np.nan)
-                  if "nees" in sub else np.full(len(sub), np.nan))
+        values = _nees_values(sub)
         dims = state_dims(sub)
         check = nees_check(values, dims)
         rows.append({"planner": planner, "n": check.n,
@@ -506,8 +514,7 @@ def augmented_table(frame: pd.DataFrame, planners: Sequence[str]) -> pd.DataFram
     rows = []
     for planner in planners:
         sub = frame[frame["planner"] == planner]
-        values = (pd.to_numeric(sub["nees"], errors="coerce").to_numpy(float, na_value=np.nan)
-                  if "nees" in sub else np.full(len(sub), np.nan))
+        values = _nees_values(sub)
         dims = state_dims(sub)
         dim = _common_dim(dims)
         inside, counted = nees_in_band(values, dims)

@@ -235,8 +235,9 @@ def check_against_reference(case: dict[str, Any]) -> None:
     # the measurement of the step at the reference's truth and prediction: z, the innovation
     # and H, its landmark columns minus its position columns
     ok, z, innovation, H = loop_step_n.measure_n(
-        case["spec"].models, case["spec"].markers, case["slots"], case["landmarks"], ref["q"],
-        ref["mean_pred"], ref["nu"])
+        case["spec"].models, *loop_step_n.row_markers(case["spec"].markers, case["slots"],
+                                                      case["landmarks"], ref["mean_pred"]),
+        case["slots"], ref["q"], ref["mean_pred"], ref["nu"])
     assert ok
     np.testing.assert_allclose(z, ref["z"], rtol=RTOL, atol=ATOL)
     np.testing.assert_allclose(innovation, ref["innovation"], rtol=RTOL, atol=ATOL)
@@ -349,8 +350,9 @@ def test_an_angle_row_wraps() -> None:
     assert result.z[0] == pytest.approx(float(wrap(h_true + 0.5)), abs=ATOL)
     assert abs(ref["innovation"][0]) < 1.0  # wrapped: not about 2 pi
     _, _, innovation, _ = loop_step_n.measure_n(
-        case["spec"].models, case["spec"].markers, case["slots"], case["landmarks"], ref["q"],
-        ref["mean_pred"], ref["nu"])
+        case["spec"].models, *loop_step_n.row_markers(case["spec"].markers, case["slots"],
+                                                      case["landmarks"], ref["mean_pred"]),
+        case["slots"], ref["q"], ref["mean_pred"], ref["nu"])
     assert innovation[0] == pytest.approx(ref["innovation"][0], abs=ATOL)
     np.testing.assert_allclose(result.state.mean, ref["mean"], rtol=RTOL, atol=ATOL)
     np.testing.assert_allclose(result.state.P, ref["P"], rtol=RTOL, atol=ATOL)
